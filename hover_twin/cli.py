@@ -1,0 +1,150 @@
+"""The ``hover-twin`` command.
+
+Exit codes: 0 done, 2 bad input (one line on stderr), 3 the run diverged or faulted,
+130 interrupted (SIGINT/SIGTERM; what was simulated is still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import __version__
+from .config import ConfigError, load_config
+from .metrics import compute
+from .output import OutputError, check_writable, write_csv
+from .params import SCENARIOS, RunConfig
+from .plant import ModelError
+from .result import ExitStatus, SimResult
+
+EXIT_OK, EXIT_USAGE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 3, 130
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own prints usage over several lines
+        raise UsageError(message)
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="hover-twin", description="Digital twin of the Quanser 3 DOF Hover with the paper's controller.")
+    parser.add_argument("--version", action="version", version=f"hover-twin {__version__}")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    run = sub.add_parser("run", help="one closed-loop run; prints a summary of the tracking metrics")
+    run.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file (every key optional)")
+    run.add_argument("--scenario", choices=SCENARIOS, help="pitch (default), roll, pitch-experiment, roll-experiment, custom")
+    run.add_argument("--initial-euler", nargs=3, type=_finite_float, metavar=("R", "P", "Y"), help="initial roll pitch yaw, deg")
+    run.add_argument("--duration", type=_finite_float, metavar="S", help="simulated time, s")
+    run.add_argument("--seed", type=_seed, metavar="N", help="seed of the measurement noise")
+    run.add_argument("--ideal", action="store_true", help="no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit")
+    run.add_argument("--csv", type=Path, metavar="PATH", help="write one row per control period")
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    overrides: dict[str, dict[str, Any]] = {}
+    if args.scenario is not None:
+        overrides.setdefault("scenario", {})["name"] = args.scenario
+    if args.initial_euler is not None:
+        overrides.setdefault("scenario", {})["initial_euler_deg"] = tuple(args.initial_euler)
+    if args.duration is not None:
+        overrides.setdefault("scenario", {})["duration"] = args.duration
+    if args.seed is not None:
+        overrides.setdefault("sensor", {})["seed"] = args.seed
+    config = load_config(args.config, overrides)
+    return config.ideal() if args.ideal else config
+
+
+def format_summary(result: SimResult) -> str:
+    m = compute(result)
+    c = result.config
+    roll, pitch, yaw = c.scenario.initial_euler_deg
+    realtime = m.duration_s / result.wall_time_s if result.wall_time_s > 0 else float("inf")
+    rows = [
+        ("scenario", f"{c.scenario.name}, {c.scenario.duration:g} s, initial ({roll:g}, {pitch:g}, {yaw:g}) deg, seed {c.sensor.seed}"),
+        ("status", result.status.value + (f" ({result.message})" if result.message else "")),
+        ("max error angle, t >= 4 s", f"{m.max_error_deg:.3f} deg"),
+        ("RMS error angle, t >= 10 s", f"{m.rms_error_deg:.3f} deg"),
+        ("max |roll|, |pitch|, |yaw| error, t >= 4 s", " / ".join(f"{v:.3f}" for v in m.max_axis_error_deg) + " deg"),
+        ("settling time (error < 2 deg)", f"{m.settling_time_s:.2f} s"),
+        ("voltage min / max", f"{m.min_voltage_V:.2f} / {m.max_voltage_V:.2f} V"),
+        ("periods with a motor at V_max", f"{100 * m.saturated_fraction:.2f} %"),
+        ("simulated / wall time", f"{m.duration_s:g} s / {result.wall_time_s:.2f} s ({realtime:.0f}x real time)"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+class _Terminate(KeyboardInterrupt):
+    """SIGTERM, handled like SIGINT: stop the run, keep what was simulated."""
+
+
+def _raise_terminate(signum, frame):
+    raise _Terminate()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    if args.csv is not None:
+        check_writable(args.csv, "--csv")
+    from .simulate import cached_plant, simulate
+
+    cached_plant(config.plant, config.rates)  # a model problem is bad input: report it before running
+    previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    try:
+        result = simulate(config)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if args.csv is not None:
+        write_csv(result, args.csv)
+    print(format_summary(result))
+    if result.status is ExitStatus.INTERRUPTED:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if result.status.ok else EXIT_FAULT
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            args = parser.parse_args(["run", *(argv if argv is not None else sys.argv[1:])])
+        return {"run": cmd_run}[args.command](args)
+    except (UsageError, ConfigError, OutputError, ModelError) as exc:
+        print(f"hover-twin: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("hover-twin: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def entry_point() -> None:
+    sys.exit(main())

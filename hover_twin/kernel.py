@@ -1,0 +1,155 @@
+"""Per-period work between reading the physics and writing ctrl, as one function of plain floats.
+
+``period(w, x, y, z, noise_row, q_des_row) -> (ctrl, tail)`` takes the true quat_wxyz, returns the
+MuJoCo ctrl tuple and the row tail (measured quat, V1..V4, saturation mask, controller signals),
+and raises :class:`NonFiniteCommand` instead of producing a NaN command.
+
+Two builders give this function:
+- :func:`modular_period` composes the sensor, any :class:`Controller` and the voltage map;
+- :func:`fused_period` is the paper's controller with the sensor and eq. (6) inlined, with its state
+  in closure cells. It performs the same floating-point operations in the same order as the
+  modular composition, so both give bit-identical runs (a test holds them to that); it exists
+  because a Python call costs about as much as the arithmetic it wraps.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from .actuator import VoltageMap
+from .controller import Controller, QuaternionFilterController
+from .params import ActuatorParams, SensorParams
+from .sensor import GimbalSensor, encoder_resolution
+
+PeriodFn = Callable[[float, float, float, float, list, list], tuple[tuple, tuple]]
+
+
+class NonFiniteCommand(ArithmeticError):
+    """The controller produced a NaN or infinite input."""
+
+
+def modular_period(sensor: GimbalSensor, controller: Controller, vmap: VoltageMap, with_spin: bool) -> PeriodFn:
+    measure, step = sensor.measure, controller.step
+
+    def period(w, x, y, z, noise, q_des):
+        meas = measure(w, x, y, z, noise)
+        out = step(meas, q_des)
+        v1, v2, v3, v4, mask = vmap(out[0], out[1], out[2])
+        s = v1 + v2 + v3 + v4
+        if s - s != 0.0:
+            raise NonFiniteCommand(f"non-finite command u = ({out[0]!r}, {out[1]!r}, {out[2]!r})")
+        sq = (v1 * v1, v2 * v2, v3 * v3, v4 * v4)
+        return (sq + (v1, v2, v3, v4) if with_spin else sq), meas + (v1, v2, v3, v4, mask) + out
+
+    return period
+
+
+def fused_period(
+    sensor_params: SensorParams, controller: QuaternionFilterController, actuator: ActuatorParams, with_spin: bool
+) -> PeriodFn:
+    """The paper's loop inlined. ``controller`` supplies gains and ZOH matrices and is reset here."""
+    controller.reset()
+    res = encoder_resolution(sensor_params.counts_per_rev)
+    quantised = res != 0.0
+    vb_sq = float(actuator.bias_voltage) ** 2
+    vmax = float(actuator.max_voltage)
+    g1, g2, g3 = controller._gain
+    c1, c2, c3 = controller._c
+    (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = controller._zoh
+    bumpless = controller._bumpless
+    atan2, asin, cos, sin, floor, sqrt = math.atan2, math.asin, math.cos, math.sin, math.floor, math.sqrt
+    # filter state (p, eta), previous measured quat_wxyz, first-sample flags: closure cells, which
+    # Python reads and writes about as fast as locals
+    p1 = p2 = p3 = h1 = h2 = h3 = 0.0
+    pw, px, py, pz = 1.0, 0.0, 0.0, 0.0
+    first_sample = ctl_first = True
+
+    def period(w, x, y, z, noise, q_des):
+        nonlocal p1, p2, p3, h1, h2, h3, pw, px, py, pz, first_sample, ctl_first
+        # sensor: gimbal angles, encoder counts, quaternion (as GimbalSensor.measure)
+        s_ = 2.0 * (w * y - z * x)
+        s_ = 1.0 if s_ > 1.0 else (-1.0 if s_ < -1.0 else s_)
+        roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = asin(s_)
+        yaw = atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        if quantised:
+            roll = res * floor(roll / res + 0.5)
+            pitch = res * floor(pitch / res + 0.5)
+            yaw = res * floor(yaw / res + 0.5)
+        cr, sr = cos(0.5 * roll), sin(0.5 * roll)
+        cp, sp = cos(0.5 * pitch), sin(0.5 * pitch)
+        cy, sy = cos(0.5 * yaw), sin(0.5 * yaw)
+        mw = cy * cp * cr + sy * sp * sr
+        mx = cy * cp * sr - sy * sp * cr
+        my = cy * sp * cr + sy * cp * sr
+        mz = sy * cp * cr - cy * sp * sr
+        n0, n1, n2, n3 = noise
+        mw *= n0
+        mx *= n1
+        my *= n2
+        mz *= n3
+        inv = 1.0 / sqrt(mw * mw + mx * mx + my * my + mz * mz)
+        if first_sample:
+            first_sample = False
+            if mw < 0.0:
+                inv = -inv
+        elif mw * pw + mx * px + my * py + mz * pz < 0.0:
+            inv = -inv
+        qs = pw = mw * inv
+        qx = px = mx * inv
+        qy = py = my * inv
+        qz = pz = mz * inv
+        # controller: error quaternion, filters (17)-(19) by ZOH, law (30) (as QuaternionFilterController.step)
+        ds, dx, dy, dz = q_des
+        es = qs * ds + qx * dx + qy * dy + qz * dz
+        e1 = ds * qx - qs * dx + (qy * dz - qz * dy)
+        e2 = ds * qy - qs * dy + (qz * dx - qx * dz)
+        e3 = ds * qz - qs * dz + (qx * dy - qy * dx)
+        if ctl_first:
+            ctl_first = False
+            if bumpless:
+                p1, p2, p3 = c1 * e1, c2 * e2, c3 * e3
+        o1, o2, o3, k1, k2, k3 = p1, p2, p3, h1, h2, h3
+        f1 = o1 - c1 * e1
+        f2 = o2 - c2 * e2
+        f3 = o3 - c3 * e3
+        p1 = a11 * o1 + a12 * k1 + b1 * e1
+        h1 = a21 * o1 + a22 * k1 + b2 * e1
+        p2 = c11 * o2 + c12 * k2 + d1 * e2
+        h2 = c21 * o2 + c22 * k2 + d2 * e2
+        p3 = s11 * o3 + s12 * k3 + t1 * e3
+        h3 = s21 * o3 + s22 * k3 + t2 * e3
+        u1 = g1 * f1
+        u2 = g2 * f2
+        u3 = g3 * f3
+        # eq. (6) and the limit (as actuator.voltages)
+        u_hat = 0.5 * (u1 - u2 + u3)
+        a = -u1 if u1 < 0.0 else 0.0
+        b = (-u2 if u2 < 0.0 else 0.0) - u_hat
+        v2_sq = (a if a > b else b) + vb_sq
+        v1_sq = v2_sq + u_hat
+        v3_sq = v1_sq + u2
+        v4_sq = v2_sq + u1
+        v1 = sqrt(v1_sq if v1_sq > 0.0 else 0.0)
+        v2 = sqrt(v2_sq if v2_sq > 0.0 else 0.0)
+        v3 = sqrt(v3_sq if v3_sq > 0.0 else 0.0)
+        v4 = sqrt(v4_sq if v4_sq > 0.0 else 0.0)
+        mask = 0
+        if v1 > vmax:
+            v1, mask = vmax, mask | 1
+        if v2 > vmax:
+            v2, mask = vmax, mask | 2
+        if v3 > vmax:
+            v3, mask = vmax, mask | 4
+        if v4 > vmax:
+            v4, mask = vmax, mask | 8
+        s = v1 + v2 + v3 + v4
+        if s - s != 0.0:
+            raise NonFiniteCommand(f"non-finite command u = ({u1!r}, {u2!r}, {u3!r})")
+        tail = (qs, qx, qy, qz, v1, v2, v3, v4, mask, u1, u2, u3, e1, e2, e3, es, o1, o2, o3, k1, k2, k3, f1, f2, f3)
+        if with_spin:
+            return (v1 * v1, v2 * v2, v3 * v3, v4 * v4, v1, v2, v3, v4), tail
+        return (v1 * v1, v2 * v2, v3 * v3, v4 * v4), tail
+
+    return period

@@ -1,0 +1,299 @@
+"""Parameters of the twin: plant truth, controller estimates, gains, actuator, sensor, rates, scenario.
+
+Defaults are those of CONVENTIONS.md (paper Table 1 and Quanser's data). Every dataclass is frozen;
+make variations with ``dataclasses.replace``. Each one checks its own values on construction and
+raises :class:`ParameterError` naming the offending key, so that a bad value never reaches MuJoCo.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia about the pivot matters
+SPIN_SERVO_STEPS = 50.0  # ideal motor: spin servo gain kv = 50 J_r / dt (implicit, settles in ~1 step)
+
+SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment", "custom")
+AXES = ("roll", "pitch", "yaw")
+FILTER_INITS = ("zero", "bumpless")
+
+
+class ParameterError(ValueError):
+    """A parameter has a value the twin cannot use; ``key`` names it as in the config file."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(f"{key}: {message}")
+        self.key = key
+
+
+def _finite_positive(key: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ParameterError(key, f"expected a number, got {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ParameterError(key, f"expected a finite number > 0, got {value!r}")
+
+
+def _finite_nonneg(key: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ParameterError(key, f"expected a number, got {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ParameterError(key, f"expected a finite number >= 0, got {value!r}")
+
+
+def _vector3(key: str, value, *, positive: bool) -> tuple[float, float, float]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:
+        raise ParameterError(key, f"expected a list of 3 numbers, got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        if positive:
+            _finite_positive(f"{key}[{i}]", v)
+        elif not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise ParameterError(f"{key}[{i}]", f"expected a finite number, got {v!r}")
+        out.append(float(v))
+    return (out[0], out[1], out[2])
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The simulated test bed's true parameters (what the controller does not know)."""
+
+    inertia: tuple[float, float, float] = (0.0552, 0.0552, 0.110)  # kg m^2 about body x, y, z at the pivot
+    thrust_coef: float = 3.935e-6  # b, N/(rad/s)^2
+    drag_coef: float = 1.193e-7  # d, N m/(rad/s)^2
+    voltage_const: float = 54.945  # Kv, rad/(s V)
+    arm_length: float = 0.197  # l, m
+    rotor_inertia: float = 3.0e-5  # J_r, kg m^2 (estimate; 0 removes the spinning rotors)
+    motor_time_constant: float = 0.0  # s, first-order lag of thrust and rotor speed (0 = ideal)
+    tilt_limit_deg: float = 37.5  # angle between body z and world z; inf = no limit
+    rotor_reaction: bool = False  # apply -J_r dOmega/dt of the motors to the frame (not in eq. 2)
+
+    def __post_init__(self):
+        object.__setattr__(self, "inertia", _vector3("plant.inertia", self.inertia, positive=True))
+        jx, jy, jz = self.inertia
+        if jx + jy < jz * (1 - 1e-9) or jx + jz < jy * (1 - 1e-9) or jy + jz < jx * (1 - 1e-9):
+            raise ParameterError("plant.inertia", f"not physical: {self.inertia} violates the triangle inequality")
+        for key in ("thrust_coef", "drag_coef", "voltage_const", "arm_length"):
+            _finite_positive(f"plant.{key}", getattr(self, key))
+        _finite_nonneg("plant.rotor_inertia", self.rotor_inertia)
+        _finite_nonneg("plant.motor_time_constant", self.motor_time_constant)
+        t = self.tilt_limit_deg
+        if not isinstance(t, (int, float)) or isinstance(t, bool) or math.isnan(t) or not (0 < t < 90 or t == math.inf):
+            raise ParameterError("plant.tilt_limit_deg", f"expected a number in (0, 90) or inf, got {t!r}")
+        if not isinstance(self.rotor_reaction, bool):
+            raise ParameterError("plant.rotor_reaction", f"expected true or false, got {self.rotor_reaction!r}")
+        self.frame_inertia()  # raises if the rotors alone outweigh the given inertia
+
+    @property
+    def input_gain(self) -> tuple[float, float, float]:
+        """Diagonal of B (eq. 4), N m / V^2."""
+        kv2 = self.voltage_const**2
+        return (self.thrust_coef * self.arm_length * kv2,) * 2 + (self.drag_coef * kv2,)
+
+    @property
+    def has_rotors(self) -> bool:
+        return self.rotor_inertia > 0
+
+    @property
+    def tilt_limited(self) -> bool:
+        return math.isfinite(self.tilt_limit_deg)
+
+    def rotor_body_inertia(self) -> tuple[float, float, float]:
+        """Principal inertia of one rotor about its own centre: a thin disc spinning about z."""
+        jr = self.rotor_inertia
+        return (jr / 2, jr / 2, jr)
+
+    def frame_inertia(self) -> tuple[float, float, float]:
+        """Inertia of the frame alone, so that frame plus the four rotors equal ``inertia``."""
+        m_l2 = ROTOR_MASS_KG * self.arm_length**2
+        jp, _, jr = self.rotor_body_inertia()
+        # two rotors on the x arm add m l^2 about y and z, two on the y arm about x and z
+        share = (4 * jp + 2 * m_l2, 4 * jp + 2 * m_l2, 4 * jr + 4 * m_l2)
+        frame = tuple(j - s for j, s in zip(self.inertia, share))
+        fx, fy, fz = frame
+        if min(frame) <= 0 or fx + fy < fz * (1 - 1e-9):
+            raise ParameterError(
+                "plant.inertia",
+                f"{self.inertia} is too small for four rotors of {ROTOR_MASS_KG} kg at "
+                f"l = {self.arm_length} m with J_r = {self.rotor_inertia}",
+            )
+        return frame  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class EstimateParams:
+    """The controller's constant best guesses of b, d, Kv, l (paper Table 1)."""
+
+    thrust_coef: float = 4.317e-5
+    drag_coef: float = 3.054e-6
+    voltage_const: float = 34.341
+    arm_length: float = 0.276
+
+    def __post_init__(self):
+        for key in ("thrust_coef", "drag_coef", "voltage_const", "arm_length"):
+            _finite_positive(f"estimates.{key}", getattr(self, key))
+
+    @property
+    def input_gain(self) -> tuple[float, float, float]:
+        """Diagonal of B_hat (eq. 31), N m / V^2."""
+        kv2 = self.voltage_const**2
+        return (self.thrust_coef * self.arm_length * kv2,) * 2 + (self.drag_coef * kv2,)
+
+
+@dataclass(frozen=True)
+class Gains:
+    alpha: tuple[float, float, float] = (2.7, 3.0, 3.0)
+    k: tuple[float, float, float] = (4.2, 0.7, 0.7)
+    filter_init: str = "zero"  # "zero" (the paper's) or "bumpless" (p(0) = 2(k+alpha) e_v(0))
+
+    def __post_init__(self):
+        object.__setattr__(self, "alpha", _vector3("gains.alpha", self.alpha, positive=True))
+        object.__setattr__(self, "k", _vector3("gains.k", self.k, positive=True))
+        if self.filter_init not in FILTER_INITS:
+            raise ParameterError("gains.filter_init", f"expected one of {FILTER_INITS}, got {self.filter_init!r}")
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    bias_voltage: float = 2.0  # V_b, V
+    max_voltage: float = 24.0  # V_max, V; inf = no limit
+
+    def __post_init__(self):
+        _finite_nonneg("actuator.bias_voltage", self.bias_voltage)
+        v = self.max_voltage
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
+            raise ParameterError("actuator.max_voltage", f"expected a number or inf, got {v!r}")
+        if v <= self.bias_voltage:
+            raise ParameterError("actuator.max_voltage", f"must exceed bias_voltage {self.bias_voltage}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    counts_per_rev: int = 8192  # encoder counts per revolution; 0 = no quantisation
+    noise: float = 0.10  # relative quaternion noise sigma (0.10 = the paper's "10 percent")
+    seed: int = 0
+
+    def __post_init__(self):
+        c = self.counts_per_rev
+        if not isinstance(c, int) or isinstance(c, bool) or c < 0:
+            raise ParameterError("sensor.counts_per_rev", f"expected a whole number >= 0, got {c!r}")
+        _finite_nonneg("sensor.noise", self.noise)
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ParameterError("sensor.seed", f"expected a whole number >= 0, got {self.seed!r}")
+
+
+@dataclass(frozen=True)
+class RateParams:
+    physics_hz: float = 1000.0
+    control_hz: float = 500.0
+
+    def __post_init__(self):
+        _finite_positive("rates.physics_hz", self.physics_hz)
+        _finite_positive("rates.control_hz", self.control_hz)
+        ratio = self.physics_hz / self.control_hz
+        if ratio < 1 - 1e-12 or abs(ratio - round(ratio)) > 1e-9:
+            raise ParameterError(
+                "rates.control_hz",
+                f"physics_hz / control_hz must be a whole number >= 1, got {self.physics_hz:g} / {self.control_hz:g} = {ratio:g}",
+            )
+
+    @property
+    def physics_dt(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def control_dt(self) -> float:
+        return 1.0 / self.control_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control period."""
+        return int(round(self.physics_hz / self.control_hz))
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """Reference trajectory and initial attitude. Presets fill track_axis and steps."""
+
+    name: str = "pitch"
+    initial_euler_deg: tuple[float, float, float] = (10.0, 10.0, 10.0)  # roll, pitch, yaw at t = 0
+    duration: float = 20.0  # s
+    amplitude_deg: float = 10.0  # eq. (46)
+    frequency: float = 0.5  # rad/s, eq. (46)
+    track_axis: str = "pitch"  # roll | pitch | yaw | none
+    step_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # constant offsets on roll, pitch, yaw from t = 0
+
+    def __post_init__(self):
+        if self.name not in SCENARIOS:
+            raise ParameterError("scenario.name", f"expected one of {', '.join(SCENARIOS)}, got {self.name!r}")
+        object.__setattr__(
+            self, "initial_euler_deg", _vector3("scenario.initial_euler_deg", self.initial_euler_deg, positive=False)
+        )
+        object.__setattr__(self, "step_deg", _vector3("scenario.step_deg", self.step_deg, positive=False))
+        _finite_positive("scenario.duration", self.duration)
+        _finite_nonneg("scenario.amplitude_deg", self.amplitude_deg)
+        _finite_nonneg("scenario.frequency", self.frequency)
+        if self.track_axis not in AXES + ("none",):
+            raise ParameterError("scenario.track_axis", f"expected roll, pitch, yaw or none, got {self.track_axis!r}")
+        if abs(self.initial_euler_deg[1]) >= 89.0:
+            raise ParameterError("scenario.initial_euler_deg", "pitch must lie inside (-89, 89) deg (gimbal lock)")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "ScenarioParams":
+        """A named scenario of the paper; ``overrides`` replace its fields (e.g. initial_euler_deg)."""
+        presets = {
+            "pitch": dict(track_axis="pitch", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
+            "roll": dict(track_axis="roll", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
+            "pitch-experiment": dict(track_axis="pitch", step_deg=(10.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
+            "roll-experiment": dict(track_axis="roll", step_deg=(0.0, 10.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
+            "custom": dict(),
+        }
+        if name not in presets:
+            raise ParameterError("scenario.name", f"expected one of {', '.join(SCENARIOS)}, got {name!r}")
+        return cls(name=name, **{**presets[name], **overrides})
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one closed-loop run needs."""
+
+    plant: PlantParams = field(default_factory=PlantParams)
+    estimates: EstimateParams = field(default_factory=EstimateParams)
+    gains: Gains = field(default_factory=Gains)
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    sensor: SensorParams = field(default_factory=SensorParams)
+    rates: RateParams = field(default_factory=RateParams)
+    scenario: ScenarioParams = field(default_factory=ScenarioParams)
+
+    def __post_init__(self):
+        if self.plant.tilt_limited:
+            roll, pitch, _ = (math.radians(a) for a in self.scenario.initial_euler_deg)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))))
+            if tilt > self.plant.tilt_limit_deg:
+                raise ParameterError(
+                    "scenario.initial_euler_deg",
+                    f"initial tilt {tilt:.2f} deg is beyond plant.tilt_limit_deg = {self.plant.tilt_limit_deg:g}",
+                )
+        duration_periods = self.scenario.duration * self.rates.control_hz
+        if duration_periods < 1:
+            raise ParameterError("scenario.duration", f"shorter than one control period ({self.rates.control_dt:g} s)")
+
+    @property
+    def input_gain_mismatch(self) -> tuple[float, float, float]:
+        """Diagonal of Lambda = B B_hat^-1 (eq. 33)."""
+        return tuple(b / bh for b, bh in zip(self.plant.input_gain, self.estimates.input_gain))  # type: ignore[return-value]
+
+    @property
+    def n_periods(self) -> int:
+        return int(round(self.scenario.duration * self.rates.control_hz))
+
+    def ideal(self) -> "RunConfig":
+        """The paper's idealised plant: no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit."""
+        return dataclasses.replace(
+            self,
+            plant=dataclasses.replace(
+                self.plant, rotor_inertia=0.0, motor_time_constant=0.0, tilt_limit_deg=math.inf, rotor_reaction=False
+            ),
+            actuator=dataclasses.replace(self.actuator, max_voltage=math.inf),
+            sensor=dataclasses.replace(self.sensor, counts_per_rev=0, noise=0.0),
+        )

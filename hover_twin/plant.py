@@ -1,0 +1,166 @@
+"""Compile the MJCF test bed with every physical number written from :class:`PlantParams`.
+
+``models/hover.xml`` holds the structure (and the default numbers, for the viewer); this module
+rewrites the numbers through ``mujoco.MjSpec`` so that the Python parameters are the one source of
+truth. Indices into qpos/qvel/ctrl are resolved once here and never looked up in the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .params import ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_MODEL = MODELS_DIR / "hover.xml"
+
+# Rotor table of CONVENTIONS.md: position unit vector in B, spin direction about z_B, yaw sign.
+ROTOR_DIRECTIONS = ((1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (0.0, 1.0))
+ROTOR_SPIN_SIGNS = (-1.0, 1.0, -1.0, 1.0)  # rotor i spins about ROTOR_SPIN_SIGNS[i] * z_B
+ROTOR_YAW_SIGNS = (1.0, -1.0, 1.0, -1.0)  # yaw torque on the frame: sign * d (Kv V_i)^2
+
+TILT_PROBE_HEIGHT = 0.3  # m, site on body z above the pivot
+TILT_ANCHOR_HEIGHT = 0.5  # m, fixed site above the pivot (unequal heights keep the tendon length > 0)
+
+
+class ModelError(RuntimeError):
+    """The model file is missing or does not compile."""
+
+
+def tilt_tendon_length(tilt_rad: float) -> float:
+    """Distance between the probe on body z and the fixed anchor for a given tilt angle."""
+    a, h = TILT_PROBE_HEIGHT, TILT_ANCHOR_HEIGHT
+    return math.sqrt(a * a + h * h - 2.0 * a * h * math.cos(tilt_rad))
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A compiled model and the indices the loop needs."""
+
+    model: mujoco.MjModel
+    params: PlantParams
+    thrust_actuators: tuple[int, int, int, int]  # ctrl = V_i^2
+    spin_actuators: tuple[int, ...]  # ctrl = V_i; empty without rotors
+    spin_qpos: tuple[int, ...]
+    spin_dof: tuple[int, ...]
+    pivot_qpos: int  # first of 4 (quat_wxyz)
+    pivot_dof: int  # first of 3 (omega_B)
+    frame_body: int
+
+    def new_data(self) -> mujoco.MjData:
+        return mujoco.MjData(self.model)
+
+
+def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> mujoco.MjSpec:
+    path = Path(model_path)
+    if not path.is_file():
+        raise ModelError(f"model file not found: {path}")
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # MuJoCo raises ValueError with the parser's message
+        raise ModelError(f"cannot parse model {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+
+    def need(kind: str, name: str):
+        element = getattr(spec, kind)(name)
+        if element is None:
+            raise ModelError(f"model {path} has no {kind} named {name!r}")
+        return element
+
+    spec.option.timestep = rates.physics_dt
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+    b, d, kv, l = params.thrust_coef, params.drag_coef, params.voltage_const, params.arm_length
+    frame = need("body", "hover")
+    frame.mass = 2.85 - 4 * ROTOR_MASS_KG
+    frame.inertia = list(params.frame_inertia())
+    frame.ipos = [0.0, 0.0, 0.0]
+    frame.explicitinertial = True
+
+    tau = params.motor_time_constant
+    jr = params.rotor_inertia
+    # kv of the spin servo: J_r / tau gives the first-order lag exactly; tau = 0 a stiff servo
+    spin_kv = jr / tau if tau > 0 else SPIN_SERVO_STEPS * jr / rates.physics_dt
+
+    for i, ((ux, uy), spin, yaw) in enumerate(zip(ROTOR_DIRECTIONS, ROTOR_SPIN_SIGNS, ROTOR_YAW_SIGNS), start=1):
+        pos = [ux * l, uy * l, 0.0]
+        need("site", f"thrust{i}").pos = pos
+        rotor = need("body", f"rotor{i}")
+        rotor.pos = pos
+        rotor.mass = ROTOR_MASS_KG
+        rotor.inertia = list(params.rotor_body_inertia())
+        rotor.explicitinertial = True
+        need("geom", f"housing{i}").pos = [ux * l, uy * l, 0.02]
+
+        thrust = need("actuator", f"rotor{i}")
+        thrust.gainprm[0] = b * kv * kv
+        thrust.gear = [0.0, 0.0, 1.0, 0.0, 0.0, yaw * d / b]
+        if tau > 0:
+            thrust.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            thrust.dynprm[0] = tau
+
+        servo = need("actuator", f"spin{i}")
+        joint = need("joint", f"spin{i}")
+        if jr > 0:
+            servo.gainprm[0] = spin * kv * spin_kv
+            servo.biasprm[:3] = [0.0, 0.0, -spin_kv]
+            if params.rotor_reaction:
+                # a motor between frame and rotor: its torque reacts on the frame
+                servo.trntype = mujoco.mjtTrn.mjTRN_JOINT
+                servo.target = f"spin{i}"
+                servo.gear = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        else:
+            spec.delete(servo)
+            spec.delete(joint)
+
+    arms = {"arm_x": [l, 0.012, 0.012], "arm_y": [0.012, l, 0.012]}
+    for name, size in arms.items():
+        need("geom", name).size = size
+
+    tendon = need("tendon", "tilt_limit")
+    if params.tilt_limited:
+        tendon.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        tendon.range = [0.0, tilt_tendon_length(math.radians(params.tilt_limit_deg))]
+    else:
+        tendon.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+    return spec
+
+
+def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> Plant:
+    spec = build_spec(params, rates, model_path)
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise ModelError(f"model {model_path} does not compile: {str(exc).splitlines()[0]}") from None
+
+    def actuator_id(name: str) -> int:
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+    pivot = model.joint("pivot")
+    spin_joints = [model.joint(f"spin{i}") for i in range(1, 5)] if params.has_rotors else []
+    return Plant(
+        model=model,
+        params=params,
+        thrust_actuators=tuple(actuator_id(f"rotor{i}") for i in range(1, 5)),  # type: ignore[arg-type]
+        spin_actuators=tuple(actuator_id(f"spin{i}") for i in range(1, 5)) if params.has_rotors else (),
+        spin_qpos=tuple(int(j.qposadr[0]) for j in spin_joints),
+        spin_dof=tuple(int(j.dofadr[0]) for j in spin_joints),
+        pivot_qpos=int(pivot.qposadr[0]),
+        pivot_dof=int(pivot.dofadr[0]),
+        frame_body=int(model.body("hover").id),
+    )
+
+
+def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.ndarray:
+    """3x3 inertia about the pivot in B of frame plus rotors, read from MuJoCo's mass matrix."""
+    model = plant.model
+    d = data if data is not None else mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, d, full)
+    i = plant.pivot_dof
+    return full[i : i + 3, i : i + 3].copy()

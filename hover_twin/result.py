@@ -1,0 +1,129 @@
+"""The result of one run: named signals over the control periods and an exit status."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from . import quat
+from .params import RunConfig
+
+# Column layout of the raw per-period table (one row per control period, state at its start).
+COL_QUAT = slice(0, 4)  # true quat_wxyz
+COL_ROTOR_ANGLE = slice(4, 8)  # rad, rotor hinge angles (0 without rotors)
+COL_OMEGA = slice(8, 11)  # rad/s, omega_B
+COL_ROTOR_SPEED = slice(11, 15)  # rad/s, rotor speed relative to the frame about z_B
+COL_QUAT_MEAS = slice(15, 19)  # measured quat_wxyz
+COL_VOLTAGE = slice(19, 23)  # V, applied (after the limit) over the period
+COL_SAT_MASK = 23  # bit i: motor i+1 at V_max
+COL_CONTROLLER = 24  # first controller signal
+N_STATE_COLS = 24
+
+
+class ExitStatus(enum.Enum):
+    COMPLETED = "completed"
+    DIVERGED = "diverged"  # the state left the physical range
+    CONTROLLER_FAULT = "controller fault"  # non-finite command
+    PHYSICS_FAULT = "physics fault"  # MuJoCo warning or automatic reset
+    INTERRUPTED = "interrupted"
+
+    @property
+    def ok(self) -> bool:
+        return self is ExitStatus.COMPLETED
+
+
+@dataclass
+class SimResult:
+    """Per-period signals of one run; row k holds the state at t_k and the command held over [t_k, t_k+1)."""
+
+    config: RunConfig
+    raw: np.ndarray  # (n, N_STATE_COLS + len(controller_signals)), only valid rows
+    controller_signals: tuple[str, ...]
+    quat_des_wxyz: np.ndarray  # (n, 4)
+    status: ExitStatus = ExitStatus.COMPLETED
+    message: str = ""
+    wall_time_s: float = 0.0
+    events: list[tuple[float, str]] = field(default_factory=list)  # (time_s, text)
+
+    @property
+    def n(self) -> int:
+        return self.raw.shape[0]
+
+    @cached_property
+    def time_s(self) -> np.ndarray:
+        return np.arange(self.n) * self.config.rates.control_dt
+
+    @property
+    def quat_wxyz(self) -> np.ndarray:
+        return self.raw[:, COL_QUAT]
+
+    @property
+    def quat_meas_wxyz(self) -> np.ndarray:
+        return self.raw[:, COL_QUAT_MEAS]
+
+    @property
+    def omega_B(self) -> np.ndarray:
+        return self.raw[:, COL_OMEGA]
+
+    @property
+    def rotor_angle_rad(self) -> np.ndarray:
+        return self.raw[:, COL_ROTOR_ANGLE]
+
+    @property
+    def rotor_speed_rad_s(self) -> np.ndarray:
+        return self.raw[:, COL_ROTOR_SPEED]
+
+    @property
+    def voltage_V(self) -> np.ndarray:
+        return self.raw[:, COL_VOLTAGE]
+
+    @cached_property
+    def saturated(self) -> np.ndarray:
+        """(n, 4) bool: motor i at V_max during the period."""
+        mask = self.raw[:, COL_SAT_MASK].astype(np.int64)
+        return (mask[:, None] >> np.arange(4)) & 1 == 1
+
+    def signal(self, name: str) -> np.ndarray:
+        return self.raw[:, COL_CONTROLLER + self.controller_signals.index(name)]
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.raw[:, COL_CONTROLLER : COL_CONTROLLER + 3]
+
+    def controller_block(self, prefix: str) -> np.ndarray:
+        """(n, 3) controller signal triple, e.g. ``"p"``, ``"eta"``, ``"ef"``, ``"ev_meas"``."""
+        idx = [COL_CONTROLLER + self.controller_signals.index(f"{prefix}{i}") for i in (1, 2, 3)]
+        return self.raw[:, idx]
+
+    @cached_property
+    def error_wxyz(self) -> np.ndarray:
+        """True error quaternion q_des^-1 (x) q, (n, 4) [e_s, e_v]."""
+        return quat.error_array(self.quat_wxyz, self.quat_des_wxyz)
+
+    @property
+    def e_v(self) -> np.ndarray:
+        return self.error_wxyz[:, 1:]
+
+    @cached_property
+    def error_angle_deg(self) -> np.ndarray:
+        return quat.angle_deg_array(self.error_wxyz)
+
+    @cached_property
+    def euler_deg(self) -> np.ndarray:
+        return np.degrees(quat.to_euler_array(self.quat_wxyz))
+
+    @cached_property
+    def euler_des_deg(self) -> np.ndarray:
+        return np.degrees(quat.to_euler_array(self.quat_des_wxyz))
+
+    @cached_property
+    def euler_meas_deg(self) -> np.ndarray:
+        return np.degrees(quat.to_euler_array(self.quat_meas_wxyz))
+
+    @cached_property
+    def euler_error_deg(self) -> np.ndarray:
+        """Per-axis Euler error, actual minus desired, wrapped to [-180, 180)."""
+        return np.degrees(quat.wrap_angle(np.radians(self.euler_deg - self.euler_des_deg)))
