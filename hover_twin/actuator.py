@@ -21,11 +21,11 @@ def voltages(u1: float, u2: float, u3: float, bias_voltage: float, max_voltage: 
     v1_sq = v2_sq + u_hat
     v3_sq = v1_sq + u2
     v4_sq = v2_sq + u1
-    # v_i_sq >= V_b^2 >= 0 in exact arithmetic; max() guards against -0.0 style rounding
-    v1 = math.sqrt(v1_sq if v1_sq > 0.0 else 0.0)
-    v2 = math.sqrt(v2_sq if v2_sq > 0.0 else 0.0)
-    v3 = math.sqrt(v3_sq if v3_sq > 0.0 else 0.0)
-    v4 = math.sqrt(v4_sq if v4_sq > 0.0 else 0.0)
+    # v_i_sq >= V_b^2 >= 0 in exact arithmetic; the guard only catches rounding below 0 and lets NaN through
+    v1 = math.sqrt(0.0 if v1_sq < 0.0 else v1_sq)
+    v2 = math.sqrt(0.0 if v2_sq < 0.0 else v2_sq)
+    v3 = math.sqrt(0.0 if v3_sq < 0.0 else v3_sq)
+    v4 = math.sqrt(0.0 if v4_sq < 0.0 else v4_sq)
     mask = 0
     if v1 > max_voltage:
         v1, mask = max_voltage, mask | 1

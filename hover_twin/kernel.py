@@ -131,10 +131,10 @@ def fused_period(
         v1_sq = v2_sq + u_hat
         v3_sq = v1_sq + u2
         v4_sq = v2_sq + u1
-        v1 = sqrt(v1_sq if v1_sq > 0.0 else 0.0)
-        v2 = sqrt(v2_sq if v2_sq > 0.0 else 0.0)
-        v3 = sqrt(v3_sq if v3_sq > 0.0 else 0.0)
-        v4 = sqrt(v4_sq if v4_sq > 0.0 else 0.0)
+        v1 = sqrt(0.0 if v1_sq < 0.0 else v1_sq)
+        v2 = sqrt(0.0 if v2_sq < 0.0 else v2_sq)
+        v3 = sqrt(0.0 if v3_sq < 0.0 else v3_sq)
+        v4 = sqrt(0.0 if v4_sq < 0.0 else v4_sq)
         mask = 0
         if v1 > vmax:
             v1, mask = vmax, mask | 1

@@ -97,6 +97,7 @@ class ClosedLoop:
         self.raw = np.empty((self.n, N_STATE_COLS + len(self.names)))
         self.q_des, self.noise = run_inputs(config)
         self.buf: list = [None] * self.chunk
+        self.empty: list = [None] * self.chunk
         self.rows_flushed = 0
         self.events: list[tuple[float, str]] = []
         self.data = plant.new_data()
@@ -162,8 +163,6 @@ class ClosedLoop:
         k0 = 0
         while k0 < n and status is ExitStatus.COMPLETED:
             k1 = min(k0 + self.chunk, n)
-            for i in range(k1 - k0):
-                buf[i] = None
             t_prev = data.time
             k = k0
             while k < k1:
@@ -199,6 +198,7 @@ class ClosedLoop:
                 t_prev = t_now
             if k > k0:
                 raw[k0:k] = buf[: k - k0]
+                buf[: k - k0] = self.empty[: k - k0]  # an interrupt from here on finds nothing in flight
             self.rows_flushed = k
             if status is ExitStatus.COMPLETED:
                 warns = physics_warnings(data)

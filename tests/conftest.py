@@ -1,0 +1,28 @@
+import functools
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from hover_twin.params import RunConfig, ScenarioParams  # noqa: E402
+from hover_twin.simulate import simulate  # noqa: E402
+
+
+@functools.lru_cache(maxsize=64)
+def paper_run(scenario: str, initial_deg: float, seed: int = 0):
+    """One cached run of a paper scenario from roll = pitch = yaw = initial_deg, paper noise."""
+    config = RunConfig(scenario=ScenarioParams.preset(scenario, initial_euler_deg=(initial_deg,) * 3))
+    if seed:
+        import dataclasses
+
+        config = dataclasses.replace(config, sensor=dataclasses.replace(config.sensor, seed=seed))
+    return simulate(config)
+
+
+@pytest.fixture(scope="session")
+def default_run():
+    return simulate(RunConfig())

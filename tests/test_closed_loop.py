@@ -1,0 +1,148 @@
+"""The closed loop: kernel equivalence, determinism, timing, exit statuses."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from hover_twin.controller import QuaternionFilterController
+from hover_twin.params import ParameterError, RateParams, RunConfig, ScenarioParams
+from hover_twin.result import ExitStatus
+from hover_twin.simulate import simulate
+
+
+def _with(config, **parts):
+    return dataclasses.replace(config, **{k: dataclasses.replace(getattr(config, k), **v) for k, v in parts.items()})
+
+
+SHORT = RunConfig(scenario=ScenarioParams(duration=3.0))
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        SHORT,
+        SHORT.ideal(),
+        _with(SHORT, gains=dict(filter_init="bumpless")),
+        _with(SHORT, plant=dict(motor_time_constant=0.03, rotor_reaction=True)),
+        _with(SHORT, actuator=dict(max_voltage=8.0)),
+    ],
+    ids=["default", "ideal", "bumpless", "lag+reaction", "saturating"],
+)
+def test_fused_kernel_is_bit_identical_to_the_modular_pipeline(config):
+    fused = simulate(config)
+    modular = simulate(config, fused=False)
+    assert fused.status is ExitStatus.COMPLETED
+    np.testing.assert_array_equal(fused.raw, modular.raw)
+
+
+def test_same_config_and_seed_give_identical_arrays_and_another_seed_other_noise():
+    a, b = simulate(SHORT), simulate(SHORT)
+    np.testing.assert_array_equal(a.raw, b.raw)
+    np.testing.assert_array_equal(a.quat_des_wxyz, b.quat_des_wxyz)
+    c = simulate(_with(SHORT, sensor=dict(seed=1)))
+    assert not np.array_equal(a.quat_meas_wxyz, c.quat_meas_wxyz)
+    assert not np.array_equal(a.voltage_V, c.voltage_V)
+
+
+def test_one_row_per_control_period_and_command_held_over_the_period():
+    r = simulate(_with(SHORT, rates=dict(physics_hz=2000.0, control_hz=250.0)))
+    assert r.n == 3 * 250
+    np.testing.assert_allclose(np.diff(r.time_s), 1 / 250)
+
+
+def test_control_rate_must_divide_physics_rate():
+    with pytest.raises(ParameterError, match="whole number"):
+        RateParams(physics_hz=1000.0, control_hz=300.0)
+    with pytest.raises(ParameterError):
+        RateParams(physics_hz=500.0, control_hz=1000.0)
+
+
+def test_measured_quaternion_is_noisy_and_quantised_but_close():
+    r = simulate(SHORT)
+    err = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(r.quat_wxyz * r.quat_meas_wxyz, axis=1)), 0, 1)))
+    assert 0.3 < np.median(err) < 5.0  # 10 % relative noise on each component: ~0.8 deg near identity
+    ideal = simulate(_with(SHORT, sensor=dict(noise=0.0)))
+    res_deg = 360 / 8192
+    np.testing.assert_array_less(np.abs(ideal.euler_meas_deg - ideal.euler_deg), 0.5 * res_deg + 1e-9)
+
+
+class NaNAfter(QuaternionFilterController):
+    """The paper's controller until t_fault, then NaN: exercises the generic interface too."""
+
+    fault_period = 700
+
+    def reset(self):
+        super().reset()
+        self.count = 0
+
+    def step(self, q, qd):
+        self.count += 1
+        out = super().step(q, qd)
+        return out if self.count <= self.fault_period else (math.nan,) + out[1:]
+
+
+def test_non_finite_command_is_a_controller_fault_and_keeps_earlier_rows():
+    config = SHORT
+    ctl = NaNAfter(config.gains, config.estimates, config.rates.control_dt)
+    r = simulate(config, controller=ctl, chunk_periods=256)
+    assert r.status is ExitStatus.CONTROLLER_FAULT
+    assert "non-finite" in r.message
+    assert r.n == NaNAfter.fault_period
+    assert np.isfinite(r.raw).all()
+    # identical to the fault-free run up to the fault
+    clean = simulate(config)
+    np.testing.assert_array_equal(r.raw, clean.raw[: r.n])
+
+
+class Negated(QuaternionFilterController):
+    """A flipped control sign."""
+
+    def step(self, q, qd):
+        out = super().step(q, qd)
+        return (-out[0], -out[1], -out[2]) + out[3:]
+
+
+def test_flipped_control_sign_diverges_and_is_reported():
+    # on the default plant; in ideal mode the negated law instead turns the frame once around and
+    # settles at e_s = -1, the same attitude (the quaternion double cover), so it does not diverge
+    config = RunConfig(scenario=ScenarioParams(duration=60.0))
+    r = simulate(config, controller=Negated(config.gains, config.estimates, config.rates.control_dt))
+    assert r.status is ExitStatus.DIVERGED, r.status
+    assert "omega" in r.message
+    assert r.n < config.n_periods
+
+
+def test_interrupt_keeps_completed_rows():
+    calls = {"n": 0}
+
+    def observer(result, k0, k1):
+        calls["n"] += 1
+        if k1 >= 1000:
+            raise KeyboardInterrupt
+
+    r = simulate(SHORT, on_chunk=observer, chunk_periods=250)
+    assert r.status is ExitStatus.INTERRUPTED
+    assert r.n == 1000
+    np.testing.assert_array_equal(r.raw, simulate(SHORT).raw[:1000])
+
+
+def test_chunk_observer_sees_growing_prefixes():
+    seen = []
+    simulate(SHORT, on_chunk=lambda res, k0, k1: seen.append((k0, k1, res.n)), chunk_periods=400)
+    assert seen[0] == (0, 400, 400)
+    assert seen[-1][1] == SHORT.n_periods
+    assert all(b == c for _, b, c in seen)
+
+
+def test_tilt_limit_holds_during_a_run_that_would_exceed_it():
+    # a pitch step of 45 deg commanded: the tendon stops the frame near 37.5 deg
+    config = RunConfig(scenario=ScenarioParams.preset("custom", track_axis="none", step_deg=(0.0, 45.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0), duration=10.0))
+    r = simulate(config)
+    tilt = np.degrees(np.arccos(np.clip(1 - 2 * (r.quat_wxyz[:, 1] ** 2 + r.quat_wxyz[:, 2] ** 2), -1, 1)))
+    assert r.status is ExitStatus.COMPLETED
+    assert 36.0 < tilt.max() < 38.5  # measured 37.9 (soft limit)
+    free = simulate(dataclasses.replace(config, plant=dataclasses.replace(config.plant, tilt_limit_deg=math.inf)))
+    tilt_free = np.degrees(np.arccos(np.clip(1 - 2 * (free.quat_wxyz[:, 1] ** 2 + free.quat_wxyz[:, 2] ** 2), -1, 1)))
+    assert tilt_free.max() > 42.0
