@@ -16,7 +16,9 @@ import numpy as np
 
 from .params import ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+# installed: hover_twin/models (mapped from the repository's models/); from a checkout: ../models
+_PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
+MODELS_DIR = _PACKAGED_MODELS if (_PACKAGED_MODELS / "hover.xml").is_file() else Path(__file__).resolve().parent.parent / "models"
 DEFAULT_MODEL = MODELS_DIR / "hover.xml"
 
 # Rotor table of CONVENTIONS.md: position unit vector in B, spin direction about z_B, yaw sign.

@@ -328,7 +328,7 @@ def test_controller_replay_on_twin_trajectory(scenario, configs, twins):
     """The reference controller and eq. (6), fed the twin's own attitude samples, give the twin's u, e_f and V.
 
     This isolates the controller, its timing (e_f before the filter update) and the voltage map from
-    the physics: only rounding remains (measured ~1e-12 relative).
+    the physics: only rounding remains (measured 7e-16 (pitch), 3e-15 (roll) relative in u).
     """
     config, twin = configs[scenario], twins[scenario, 1000.0]
     ctl = ReferenceController(config)
@@ -345,7 +345,7 @@ def test_controller_replay_on_twin_trajectory(scenario, configs, twins):
 
 
 # Measured maxima of the attitude error angle, reference vs twin at physics 1 kHz / control 500 Hz
-# over 20 s (both at t = 0.402 s, in the initial transient):
+# over 20 s (at t = 0.402 s and 0.394 s, in the initial transient):
 #   pitch: 0.0296 deg,  roll: 0.0298 deg   (bound 0.05 deg).
 # The default physics rate of 1 kHz is used: it meets the bound with a margin of 1.7x, and the
 # residual is the integrator's (see test_difference_is_first_order_integrator_error).
@@ -356,7 +356,7 @@ def test_twin_tracks_reference(scenario, configs, references, twins):
     assert ref.e_s.min() > 0.0  # the reference never needs a sign flip: e_s > 0 all along
     err = angle_between_deg(ref.quat_wxyz, twin.quat_wxyz)
     assert err.max() < BOUND_DEG, f"{scenario}: max {err.max():.4f} deg at t = {ref.time_s[err.argmax()]:.3f} s"
-    # the Euler angles the paper plots agree alike (measured max 0.026 deg on any axis)
+    # the Euler angles the paper plots agree alike (measured max 0.0286 deg on any axis, pitch and roll)
     euler_ref = np.degrees([quat_to_euler(q) for q in ref.quat_wxyz])
     assert np.abs(twin.euler_deg - euler_ref).max() < BOUND_DEG
     # and the loop is not trivially idle: its tracking error contracts window by window. Measured

@@ -1,0 +1,104 @@
+#!/usr/bin/env python3
+"""Speed of the twin against the bare MuJoCo step rate of the same model, in one process.
+
+    python scripts/bench.py [--repeats N]
+
+Measures, interleaved and repeated (the machine is shared and noisy; medians are reported):
+  bare      a Python loop of mj_step(model, data) on the twin's own compiled default model
+  closed    the default 20 s closed-loop run (physics 1 kHz, control 500 Hz), physics steps / s
+  ratio     closed / bare (target >= 0.6)
+Further sections are added by the features they measure (recording overhead, batched sweeps).
+The last line printed is one JSON object with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import mujoco  # noqa: E402
+
+from hover_twin.params import RunConfig  # noqa: E402
+from hover_twin.simulate import cached_plant, initial_quat, simulate  # noqa: E402
+
+
+def bare_rate(model: mujoco.MjModel, config: RunConfig, steps: int) -> float:
+    data = mujoco.MjData(model)
+    data.qpos[:4] = initial_quat(config)
+    data.ctrl[:4] = 100.0  # 10 V on every motor: rotors spinning as in a run
+    if model.nu > 4:
+        data.ctrl[4:] = 10.0
+    step = mujoco.mj_step
+    start = time.perf_counter()
+    for _ in range(steps):
+        step(model, data)
+    return steps / (time.perf_counter() - start)
+
+
+def closed_loop(config: RunConfig) -> tuple[float, float]:
+    result = simulate(config)
+    steps = result.n * config.rates.substeps
+    return steps / result.wall_time_s, config.scenario.duration / result.wall_time_s
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args(argv)
+    config = RunConfig()
+    model = cached_plant(config.plant, config.rates).model
+    steps = config.n_periods * config.rates.substeps
+    simulate(config)  # warm up caches and the compiled plant
+    bare, closed, realtime, ratios = [], [], [], []
+    for _ in range(args.repeats):
+        b = bare_rate(model, config, steps)
+        c, rt = closed_loop(config)
+        bare.append(b)
+        closed.append(c)
+        realtime.append(rt)
+        ratios.append(c / b)
+    figures = {
+        "bare_steps_per_s": round(statistics.median(bare)),
+        "closed_loop_steps_per_s": round(statistics.median(closed)),
+        "ratio": round(statistics.median(ratios), 3),
+        "ratio_best": round(max(ratios), 3),
+        "realtime_factor": round(statistics.median(realtime), 1),
+        "repeats": args.repeats,
+        "model": {"nq": model.nq, "nv": model.nv, "nu": model.nu, "physics_hz": config.rates.physics_hz, "control_hz": config.rates.control_hz},
+    }
+    print(f"bare mj_step:      {figures['bare_steps_per_s']:>9,} steps/s")
+    print(f"closed loop:       {figures['closed_loop_steps_per_s']:>9,} steps/s ({figures['realtime_factor']}x real time)")
+    print(f"ratio:             {figures['ratio']:.3f} (median of {args.repeats}; best {figures['ratio_best']:.3f}; target >= 0.6)")
+    for name in ("recording", "sweep"):
+        section = _optional_section(name)
+        if section:
+            figures[name] = section
+    print(json.dumps(figures))
+    return 0
+
+
+def _optional_section(name: str) -> dict | None:
+    """Figures of features that bring their own measurement (rerun recording, batched sweeps)."""
+    try:
+        if name == "recording":
+            from hover_twin.rerun_log import measure_recording_overhead
+
+            out = measure_recording_overhead()
+        else:
+            from hover_twin.sweep import measure_sweep_ratio  # type: ignore[attr-defined]
+
+            out = measure_sweep_ratio()
+    except ImportError:
+        return None
+    print(f"{name}: " + ", ".join(f"{k} = {v}" for k, v in out.items()))
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())
