@@ -25,6 +25,22 @@ from .sensor import GimbalSensor, encoder_resolution
 PeriodFn = Callable[[float, float, float, float, list, list], tuple[tuple, tuple]]
 
 
+MAX_TABLE_COUNTS = 1 << 16  # encoders up to this resolution get lookup tables (2 x 0.5 MB at most)
+
+
+def _half_angle_tables(counts_per_rev: int) -> tuple[list[float], list[float]]:
+    """cos and sin of half the angle of n counts, indexable by any n in [-counts/2, counts/2].
+
+    A Z-Y-X angle lies in [-pi, pi], i.e. n in [-counts/2, counts/2]; negative n index from the
+    end of the list, so entry L + n holds n for n < 0.
+    """
+    res = encoder_resolution(counts_per_rev)
+    half = counts_per_rev // 2 + 2  # floor(x + 1/2) can reach counts // 2 + 1 for odd counts
+    length = 2 * half
+    ns = [i if i < half else i - length for i in range(length)]
+    return [math.cos(0.5 * (res * n)) for n in ns], [math.sin(0.5 * (res * n)) for n in ns]
+
+
 class NonFiniteCommand(ArithmeticError):
     """The controller produced a NaN or infinite input."""
 
@@ -52,6 +68,8 @@ def fused_period(
     controller.reset()
     res = encoder_resolution(sensor_params.counts_per_rev)
     quantised = res != 0.0
+    table = quantised and sensor_params.counts_per_rev <= MAX_TABLE_COUNTS
+    cos_half, sin_half = _half_angle_tables(sensor_params.counts_per_rev) if table else ((), ())
     vb_sq = float(actuator.bias_voltage) ** 2
     vmax = float(actuator.max_voltage)
     g1, g2, g3 = controller._gain
@@ -73,13 +91,23 @@ def fused_period(
         roll = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = asin(s_)
         yaw = atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        if quantised:
-            roll = res * floor(roll / res + 0.5)
-            pitch = res * floor(pitch / res + 0.5)
-            yaw = res * floor(yaw / res + 0.5)
-        cr, sr = cos(0.5 * roll), sin(0.5 * roll)
-        cp, sp = cos(0.5 * pitch), sin(0.5 * pitch)
-        cy, sy = cos(0.5 * yaw), sin(0.5 * yaw)
+        if table:
+            # half-angle cosines and sines of whole encoder counts, looked up instead of computed:
+            # the same numbers as cos(0.5 * (res * n)), so bit-identical to the modular sensor
+            n_r = floor(roll / res + 0.5)
+            n_p = floor(pitch / res + 0.5)
+            n_y = floor(yaw / res + 0.5)
+            cr, sr = cos_half[n_r], sin_half[n_r]
+            cp, sp = cos_half[n_p], sin_half[n_p]
+            cy, sy = cos_half[n_y], sin_half[n_y]
+        else:
+            if quantised:
+                roll = res * floor(roll / res + 0.5)
+                pitch = res * floor(pitch / res + 0.5)
+                yaw = res * floor(yaw / res + 0.5)
+            cr, sr = cos(0.5 * roll), sin(0.5 * roll)
+            cp, sp = cos(0.5 * pitch), sin(0.5 * pitch)
+            cy, sy = cos(0.5 * yaw), sin(0.5 * yaw)
         mw = cy * cp * cr + sy * sp * sr
         mx = cy * cp * sr - sy * sp * cr
         my = cy * sp * cr + sy * cp * sr

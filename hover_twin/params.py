@@ -104,11 +104,17 @@ class PlantParams:
         return (jr / 2, jr / 2, jr)
 
     def frame_inertia(self) -> tuple[float, float, float]:
-        """Inertia of the frame alone, so that frame plus the four rotors equal ``inertia``."""
+        """Inertia of the frame body alone, so that the frame with its four rotors has ``inertia``.
+
+        Two rotors on the x arm add m l^2 about y and z, two on the y arm about x and z, and each
+        adds its own J_r / 2 about x and y. About z each rotor's own J_r takes part in the yaw
+        motion only if its motor holds the speed relative to the frame (``rotor_reaction``): the
+        default servos hold the rotor's absolute spin, so the frame itself carries that 4 J_r.
+        """
         m_l2 = ROTOR_MASS_KG * self.arm_length**2
         jp, _, jr = self.rotor_body_inertia()
-        # two rotors on the x arm add m l^2 about y and z, two on the y arm about x and z
-        share = (4 * jp + 2 * m_l2, 4 * jp + 2 * m_l2, 4 * jr + 4 * m_l2)
+        spin_share = 4 * jr if self.rotor_reaction else 0.0
+        share = (4 * jp + 2 * m_l2, 4 * jp + 2 * m_l2, 4 * m_l2 + spin_share)
         frame = tuple(j - s for j, s in zip(self.inertia, share))
         fx, fy, fz = frame
         if min(frame) <= 0 or fx + fy < fz * (1 - 1e-9):
@@ -118,6 +124,12 @@ class PlantParams:
                 f"l = {self.arm_length} m with J_r = {self.rotor_inertia}",
             )
         return frame  # type: ignore[return-value]
+
+    def mass_matrix_inertia(self) -> tuple[float, float, float]:
+        """The pivot block of MuJoCo's mass matrix: ``inertia`` plus, with the default servos, the
+        rotors' 4 J_r about z that the servos keep out of the yaw motion (see frame_inertia)."""
+        extra = 0.0 if self.rotor_reaction or not self.has_rotors else 4 * self.rotor_inertia
+        return (self.inertia[0], self.inertia[1], self.inertia[2] + extra)
 
 
 @dataclass(frozen=True)

@@ -158,7 +158,10 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
 
 
 def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.ndarray:
-    """3x3 inertia about the pivot in B of frame plus rotors, read from MuJoCo's mass matrix."""
+    """3x3 pivot block of MuJoCo's mass matrix (frame plus rotors, about the pivot, in B).
+
+    Equals ``params.mass_matrix_inertia()``; the inertia the yaw motion sees is ``params.inertia``.
+    """
     model = plant.model
     d = data if data is not None else mujoco.MjData(model)
     mujoco.mj_forward(model, d)

@@ -9,6 +9,7 @@ Rerun streaming) may look at the rows so far.
 
 from __future__ import annotations
 
+import gc
 import math
 import struct
 import time
@@ -25,7 +26,7 @@ from .controller import Controller, QuaternionFilterController, make_controller
 from .params import PlantParams, RateParams, RunConfig
 from .plant import DEFAULT_MODEL, Plant, build_plant
 from .reference import desired_quat
-from .result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
+from .result import COL_OMEGA, COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from .sensor import GimbalSensor, noise_multipliers
 from .kernel import NonFiniteCommand, fused_period, modular_period
 
@@ -96,8 +97,7 @@ class ClosedLoop:
         self.n = config.n_periods
         self.raw = np.empty((self.n, N_STATE_COLS + len(self.names)))
         self.q_des, self.noise = run_inputs(config)
-        self.buf: list = [None] * self.chunk
-        self.empty: list = [None] * self.chunk
+        self.in_flight: list = []
         self.rows_flushed = 0
         self.events: list[tuple[float, str]] = []
         self.data = plant.new_data()
@@ -127,23 +127,28 @@ class ClosedLoop:
 
     def run(self) -> SimResult:
         start = time.perf_counter()
+        # The loop allocates only acyclic floats, tuples and lists; the cyclic collector would
+        # still scan the buffered rows over and over (about 18 % of the run time). Restored after.
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
         try:
             rows, status, message = self._run()
         except KeyboardInterrupt:
             # keep the rows of the chunk in flight that were complete before the interrupt
-            base = self.rows_flushed
-            partial = next((i for i, row in enumerate(self.buf) if row is None), len(self.buf))
-            partial = min(partial, self.n - base)
+            base, partial = self.rows_flushed, self.in_flight
             if partial:
-                self.raw[base : base + partial] = self.buf[:partial]
-            rows = base + partial
+                self.raw[base : base + len(partial)] = partial
+            rows = base + len(partial)
             status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
+        finally:
+            if gc_was_enabled:
+                gc.enable()
         if message:
             self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
         return self.result(rows, status, message, time.perf_counter() - start)
 
     def _run(self) -> tuple[int, ExitStatus, str]:
-        config, plant, data, raw, buf, n = self.config, self.plant, self.data, self.raw, self.buf, self.n
+        config, plant, data, raw, n = self.config, self.plant, self.data, self.raw, self.n
         model = plant.model
         # memoryviews on MjData's own buffers: a list out and a packed write in cost half of numpy's
         qpos_list, qvel_list = memoryview(data.qpos).tolist, memoryview(data.qvel).tolist
@@ -163,18 +168,15 @@ class ClosedLoop:
         k0 = 0
         while k0 < n and status is ExitStatus.COMPLETED:
             k1 = min(k0 + self.chunk, n)
+            rows: list = []
+            self.in_flight = rows  # complete rows not yet in ``raw``: kept on an interrupt
+            append = rows.append
             t_prev = data.time
-            k = k0
-            while k < k1:
+            for noise, q_des in zip(noise_rows[k0:k1], q_des_rows[k0:k1]):
                 qp = qpos_list()
                 qv = qvel_list()
-                wx, wy, wz = qv[0], qv[1], qv[2]
-                if wx * wx + wy * wy + wz * wz > omega_max_sq:
-                    status = ExitStatus.DIVERGED
-                    message = f"|omega_B| = {math.sqrt(wx * wx + wy * wy + wz * wz):.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s"
-                    break
                 try:
-                    ctrl, tail = period(qp[0], qp[1], qp[2], qp[3], noise_rows[k], q_des_rows[k])
+                    ctrl, tail = period(qp[0], qp[1], qp[2], qp[3], noise, q_des)
                 except NonFiniteCommand as exc:
                     status, message = ExitStatus.CONTROLLER_FAULT, str(exc)
                     break
@@ -187,18 +189,26 @@ class ClosedLoop:
                     row += qv
                     row += pad
                 row += tail
-                buf[k - k0] = row
+                append(row)
                 mj_step(model, data, substeps)
-                k += 1
                 t_now = data.time
                 if t_now <= t_prev:
                     status = ExitStatus.PHYSICS_FAULT
                     message = f"MuJoCo reset the state (time went from {t_prev:.4f} s to {t_now:.4f} s): {', '.join(physics_warnings(data)) or 'no warning'}"
                     break
                 t_prev = t_now
-            if k > k0:
-                raw[k0:k] = buf[: k - k0]
-                buf[: k - k0] = self.empty[: k - k0]  # an interrupt from here on finds nothing in flight
+            k = k0 + len(rows)
+            if rows:
+                raw[k0:k] = rows
+            self.in_flight = []
+            # |omega_B| is checked here, on the chunk, rather than per period: the run then ends at
+            # the first row beyond the limit exactly as if it had been stopped there
+            omega = raw[k0:k, COL_OMEGA]
+            beyond = np.nonzero(np.einsum("ij,ij->i", omega, omega) > omega_max_sq)[0]
+            if beyond.size:
+                k = k0 + int(beyond[0])
+                status = ExitStatus.DIVERGED
+                message = f"|omega_B| = {np.linalg.norm(raw[k, COL_OMEGA]):.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s at t = {k * dt:.3f} s"
             self.rows_flushed = k
             if status is ExitStatus.COMPLETED:
                 warns = physics_warnings(data)

@@ -37,8 +37,9 @@
 
     <body name="hover" pos="0 0 0.5">
       <joint name="pivot" type="ball" damping="0"/>
-      <!-- frame alone: the rotors' share is subtracted so that frame + rotors = plant inertia -->
-      <inertial pos="0 0 0" mass="2.65" diaginertia="0.0512591 0.0512591 0.1021182"/>
+      <!-- frame alone: the rotors' share is subtracted so that frame + rotors = plant inertia; about z the
+           frame keeps the rotors' own 4 J_r, which the default (hub) spin servos keep out of yaw -->
+      <inertial pos="0 0 0" mass="2.65" diaginertia="0.0512591 0.0512591 0.1022382"/>
       <geom name="pivot_housing" class="visual" type="sphere" size="0.035" rgba="0.1 0.1 0.1 1"/>
       <geom name="arm_x" class="visual" type="box" size="0.197 0.012 0.012" rgba="0.85 0.55 0.1 1"/>
       <geom name="arm_y" class="visual" type="box" size="0.012 0.197 0.012" rgba="0.85 0.55 0.1 1"/>

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hover_twin.controller import QuaternionFilterController
-from hover_twin.params import ParameterError, RateParams, RunConfig, ScenarioParams
+from hover_twin.params import ParameterError, RateParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.result import ExitStatus
 from hover_twin.simulate import simulate
 
@@ -27,8 +27,14 @@ SHORT = RunConfig(scenario=ScenarioParams(duration=3.0))
         _with(SHORT, gains=dict(filter_init="bumpless")),
         _with(SHORT, plant=dict(motor_time_constant=0.03, rotor_reaction=True)),
         _with(SHORT, actuator=dict(max_voltage=8.0)),
+        # an odd encoder and a yaw reference through +/-180 deg: the lookup tables' edges
+        RunConfig(
+            sensor=SensorParams(counts_per_rev=1001),
+            scenario=ScenarioParams.preset("custom", track_axis="yaw", amplitude_deg=250.0, frequency=1.5, initial_euler_deg=(5.0, 5.0, 170.0), duration=4.0),
+        ),
+        _with(SHORT, sensor=dict(counts_per_rev=1 << 17)),  # beyond the table size: trigonometry
     ],
-    ids=["default", "ideal", "bumpless", "lag+reaction", "saturating"],
+    ids=["default", "ideal", "bumpless", "lag+reaction", "saturating", "odd-encoder-yaw-wrap", "fine-encoder"],
 )
 def test_fused_kernel_is_bit_identical_to_the_modular_pipeline(config):
     fused = simulate(config)

@@ -1,0 +1,749 @@
+"""Rerun recordings of a run: the test bed in 3D, the signals as time series, metadata, a layout.
+
+One explicit :class:`rerun.RecordingStream` per run (never the global one): application id
+``hover_twin``, a fresh recording id per run, one timeline ``sim_time`` (a duration, seconds of
+simulated time). Row k of a :class:`~hover_twin.result.SimResult` is logged at ``sim_time = k dt``
+(``dt`` the control period), so every temporal entity below holds one row per control period,
+except ``voltage/reference`` (two rows per batch) and ``events`` (one row per event).
+
+Entity paths
+------------
+
+3D (world z up, metres; poses at control rate):
+
+=============================  ===============================================================
+``world``                      ViewCoordinates RIGHT_HAND_Z_UP (static)
+``world/stand/<geom>``         the fixed stand: the world body's geoms of the MJCF (static)
+``world/hover``                Transform3D of the frame: translation = pivot (0, 0, 0.5), rotation
+                               = true attitude quat_wxyz (sent as xyzw); TransformAxes3D (static)
+``world/hover/<geom>``         the frame's geoms (arms, pivot housing, motor housings; static)
+``world/hover/rotor<i>``       Transform3D of rotor i = 1..4 about its hinge axis (z_B) by the
+                               *display* angle (see below); ``.../rotor<i>/prop<i>`` its propeller
+``world/hover/thrust``         Arrows3D, one per rotor, from above each propeller along +z_B,
+                               length THRUST_ARROW_M_PER_N * b (Kv V_i)^2
+``world/desired``              Transform3D of the desired attitude quat_des_wxyz at the pivot, with
+                               an axis triad and a translucent ghost of the arms (``.../ghost``)
+=============================  ===============================================================
+
+Every geom is read from the compiled model (``Plant.model``: geom_type/size/pos/quat/rgba, body
+tree), so the 3D view and the MJCF cannot disagree. Entity paths mirror the body tree
+(``world/<body>/<child body>/<geom name>``); the world body's geoms go under ``world/stand``.
+
+Rotor angle: at 500 Hz and 100-1300 rad/s the true hinge angle advances 0.2-2.6 rad per row and
+aliases into a random-looking (even backwards) flicker at any viewer frame rate. The logged rotation
+is the true hinge angle times SPIN_DISPLAY_SCALE (1/50): a visible spin at 1/50 of the simulated
+speed, in the direction of the rotor table (rotors 1 and 3 about -z_B, 2 and 4 about +z_B). The
+true speeds are in ``rotors/speed``.
+
+Thrust arrows show b (Kv V_i)^2 of the applied (limited) voltage of the period, i.e. the thrust
+the motor settles at; with ``plant.motor_time_constant > 0`` the simulated thrust lags it.
+
+Time series (Scalars; styling logged once, static, with SeriesLines names and colours):
+
+=======================  ==========================================================  =========
+entity                   series (in this order)                                      unit
+=======================  ==========================================================  =========
+``attitude/roll``        actual, desired, measured (quantised, noisy) roll           deg
+``attitude/pitch``       actual, desired, measured pitch                             deg
+``attitude/yaw``         actual, desired, measured yaw (wrapped to (-180, 180])      deg
+``error/angle``          attitude error angle 2 acos|e_s|                            deg
+``error/e_v``            e_v1, e_v2, e_v3 (true error quaternion's vector part)      1
+``voltage/V``            V1, V2, V3, V4 applied (after the limit)                    V
+``voltage/reference``    bias V_b, limit V_max (V_max omitted when infinite)         V
+``controller/u``         u1, u2, u3 (virtual input, eq. 5)                           V^2
+``controller/p``         p1, p2, p3 (filter state, eq. 30)                           1
+``controller/eta``       eta1, eta2, eta3 (filter state)                             1
+``controller/e_f``       ef1, ef2, ef3 (filtered error)                              1
+``rotors/speed``         rotor 1..4 speed relative to the frame about z_B            rad/s
+``events``               TextLog: "a motor reached V_max", the exit status           -
+=======================  ==========================================================  =========
+
+The ``controller/*`` entities are logged only for the signals the run's controller has.
+
+Metadata (all static):
+
+=========================  ===================================================================
+``metadata/config``        TextDocument: the effective configuration as TOML (config.to_toml)
+``metadata/parameters``    TextDocument (markdown): plant truth vs estimates, B, B_hat, Lambda,
+                           gains, limits; plus AnyValues with the same numbers
+``metadata/summary``       TextDocument (markdown): exit status, metrics, versions; plus
+                           AnyValues (hover_twin_version, status, every metric)
+=========================  ===================================================================
+
+A default blueprint goes with the recording (:func:`blueprint`): the 3D view large on the left
+with the event log under it, and on the right tabs "Attitude", "Error", "Voltages",
+"Controller", "Run info".
+
+Python use::
+
+    rec = new_recording(config)
+    rec.save("run.rrd", default_blueprint=blueprint())
+    log_result(rec, result)              # a finished SimResult, column-wise
+    rec.disconnect()
+
+or live, as a chunk observer of :func:`~hover_twin.simulate.simulate`::
+
+    with open_recording(config, rrd="run.rrd", connect=DEFAULT_GRPC_URL) as sink:
+        result = simulate(config, on_chunk=sink)
+        sink.finish(result)
+
+Bulk data is sent with ``send_columns`` only. :class:`RecordingSink` sends the rows that are new
+since its last send whenever ``batch_s`` of simulated time have accumulated or ``latency_s`` of
+wall time have passed (so a live viewer updates a few times a second), and keeps no rows itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import os
+import signal
+import socket
+import statistics
+import tempfile
+import threading
+import time
+import urllib.parse
+import uuid
+from pathlib import Path
+from typing import Iterator
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from . import __version__, quat
+from .config import to_toml
+from .params import RunConfig
+from .result import COL_QUAT, COL_QUAT_MEAS, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
+
+APPLICATION_ID = "hover_twin"
+TIMELINE = "sim_time"
+DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+SPIN_DISPLAY_SCALE = 1.0 / 50.0  # logged rotor angle = true hinge angle * this (see the docstring)
+THRUST_ARROW_M_PER_N = 0.1  # arrow length per newton of thrust
+GHOST_RGBA = (60, 200, 90, 90)
+DEFAULT_BATCH_S = 5.0  # simulated seconds per send_columns batch at most
+DEFAULT_LATENCY_S = 0.25  # wall seconds between sends at most (live viewers)
+
+# entity paths
+WORLD = "world"
+STAND = "world/stand"
+FRAME_BODY = "hover"
+DESIRED = "world/desired"
+EVENTS = "events"
+AXES = ("roll", "pitch", "yaw")
+ATTITUDE = {axis: f"attitude/{axis}" for axis in AXES}
+ATTITUDE_SERIES = ("actual", "desired", "measured")
+ERROR_ANGLE = "error/angle"
+ERROR_EV = "error/e_v"
+VOLTAGE = "voltage/V"
+VOLTAGE_REF = "voltage/reference"
+ROTOR_SPEED = "rotors/speed"
+CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}
+META_CONFIG = "metadata/config"
+META_PARAMETERS = "metadata/parameters"
+META_SUMMARY = "metadata/summary"
+
+_BLUE, _ORANGE, _GREY, _RED = (31, 119, 180), (255, 127, 14), (150, 150, 150, 150), (214, 39, 40)
+_TRIPLE = ((214, 39, 40), (44, 160, 44), (31, 119, 180))  # components 1, 2, 3: red, green, blue
+_QUAD = ((31, 119, 180), (214, 39, 40), (23, 190, 207), (255, 127, 14))  # V1..V4 / rotors 1..4
+
+
+class RecordingError(ValueError):
+    """A recording option cannot be used (bad URL, no server); one line for the user."""
+
+
+# --------------------------------------------------------------------------------------------
+# streams and layout
+
+
+def new_recording(config: RunConfig | None = None, *, recording_id: str | uuid.UUID | None = None) -> rr.RecordingStream:
+    """A fresh recording stream (not global): application ``hover_twin``, a new recording id per run."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id if recording_id is not None else uuid.uuid4())
+    if config is not None:
+        s = config.scenario
+        rec.send_recording_name(f"{s.name} {s.duration:g} s, initial {tuple(s.initial_euler_deg)} deg, seed {config.sensor.seed}")
+    return rec
+
+
+def blueprint() -> rrb.Blueprint:
+    """The default layout: the 3D test bed large, the time series in tabs beside it."""
+
+    def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=f"{name} [{unit}]" if unit else name, plot_legend=rrb.PlotLegend(visible=True))
+
+    attitude = rrb.Vertical(*(plot(ATTITUDE[a], a.capitalize(), "deg") for a in AXES), name="Attitude")
+    error = rrb.Vertical(plot(ERROR_ANGLE, "Attitude error angle", "deg"), plot(ERROR_EV, "Error quaternion e_v"), name="Error")
+    voltages = rrb.Vertical(
+        rrb.TimeSeriesView(origin="voltage", name="Motor voltages V1..V4, bias and limit [V]", plot_legend=rrb.PlotLegend(visible=True)),
+        plot(ROTOR_SPEED, "Rotor speeds", "rad/s"),
+        row_shares=[3, 2],
+        name="Voltages",
+    )
+    controller = rrb.Vertical(
+        plot(CONTROLLER["u"], "Virtual input u", "V^2"),
+        plot(CONTROLLER["p"], "Filter state p"),
+        plot(CONTROLLER["eta"], "Filter state eta"),
+        plot(CONTROLLER["ef"], "Filtered error e_f"),
+        name="Controller",
+    )
+    info = rrb.Vertical(
+        rrb.TextDocumentView(origin=META_SUMMARY, name="Summary"),
+        rrb.Horizontal(
+            rrb.TextDocumentView(origin=META_PARAMETERS, name="Parameters"),
+            rrb.TextDocumentView(origin=META_CONFIG, name="Configuration (TOML)"),
+        ),
+        name="Run info",
+    )
+    scene = rrb.Spatial3DView(
+        origin=WORLD,
+        name="Test bed (frame, desired attitude in green, thrust arrows)",
+        background=(245, 245, 245),
+        eye_controls=rrb.EyeControls3D(position=(0.95, -1.15, 0.95), look_target=(0.0, 0.0, 0.42), eye_up=(0.0, 0.0, 1.0)),
+    )
+    left = rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[5, 1])
+    tabs = rrb.Tabs(attitude, error, voltages, controller, info, active_tab=0)
+    return rrb.Blueprint(
+        rrb.Horizontal(left, tabs, column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE),
+        collapse_panels=False,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# static content
+
+
+def _rgba8(rgba) -> tuple[int, int, int, int]:
+    return tuple(int(round(255 * min(1.0, max(0.0, float(c))))) for c in rgba)  # type: ignore[return-value]
+
+
+def body_paths(model: mujoco.MjModel) -> dict[int, str]:
+    """Entity path of every body, mirroring the body tree; the world body is ``world``."""
+    paths = {0: WORLD}
+    for b in range(1, model.nbody):  # MuJoCo orders parents before children
+        name = model.body(b).name or f"body{b}"
+        paths[b] = f"{paths[int(model.body_parentid[b])]}/{rr.escape_entity_path_part(name)}"
+    return paths
+
+
+def geom_archetype(model: mujoco.MjModel, g: int, rgba=None):
+    """The Rerun archetype of geom g in its body's frame, or None for a type not drawn."""
+    kind = model.geom_type[g]
+    size = model.geom_size[g]
+    pos = [model.geom_pos[g]]
+    rot = [rr.Quaternion(xyzw=quat.to_xyzw(model.geom_quat[g]))]
+    color = [rgba if rgba is not None else _rgba8(model.geom_rgba[g])]
+    solid = rr.components.FillMode.Solid
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return rr.Boxes3D(half_sizes=[size], centers=pos, quaternions=rot, colors=color, fill_mode=solid)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=pos, quaternions=rot, colors=color, fill_mode=solid)
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=pos, quaternions=rot, colors=color, fill_mode=solid)
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return rr.Ellipsoids3D(half_sizes=[size], centers=pos, quaternions=rot, colors=color, fill_mode=solid)
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=pos, quaternions=rot, colors=color)
+    return None
+
+
+def _visible_geoms(model: mujoco.MjModel) -> list[int]:
+    # what MuJoCo's viewer shows by default: groups 0..2, not fully transparent
+    return [g for g in range(model.ngeom) if model.geom_group[g] <= 2 and model.geom_rgba[g][3] > 0]
+
+
+def _diag(values) -> str:
+    return "diag(" + ", ".join(f"{v:.5g}" for v in values) + ")"
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_fmt(v) for v in value) + ")"
+    return str(value)
+
+
+def parameters(config: RunConfig) -> dict[str, float | list[float] | str]:
+    """The parameters that shape a run, flat, with the derived B, B_hat and Lambda diagonals."""
+    p, e, g, a = config.plant, config.estimates, config.gains, config.actuator
+    return {
+        "b": p.thrust_coef,
+        "d": p.drag_coef,
+        "Kv": p.voltage_const,
+        "l": p.arm_length,
+        "b_hat": e.thrust_coef,
+        "d_hat": e.drag_coef,
+        "Kv_hat": e.voltage_const,
+        "l_hat": e.arm_length,
+        "J": list(p.inertia),
+        "J_r": p.rotor_inertia,
+        "B_diag": list(p.input_gain),
+        "B_hat_diag": list(e.input_gain),
+        "Lambda_diag": list(config.input_gain_mismatch),
+        "alpha": list(g.alpha),
+        "k": list(g.k),
+        "V_b": a.bias_voltage,
+        "V_max": a.max_voltage,
+        "control_hz": config.rates.control_hz,
+        "physics_hz": config.rates.physics_hz,
+    }
+
+
+def parameters_markdown(config: RunConfig) -> str:
+    p, e = config.plant, config.estimates
+    rows = [
+        ("b, thrust coefficient [N/(rad/s)^2]", p.thrust_coef, e.thrust_coef),
+        ("d, drag coefficient [N m/(rad/s)^2]", p.drag_coef, e.drag_coef),
+        ("Kv, voltage-to-speed [rad/(s V)]", p.voltage_const, e.voltage_const),
+        ("l, pivot to motor [m]", p.arm_length, e.arm_length),
+    ]
+    lines = ["# Parameters", "", "| parameter | plant (truth) | controller estimate |", "|---|---|---|"]
+    lines += [f"| {name} | {truth:.6g} | {est:.6g} |" for name, truth, est in rows]
+    lines += [
+        "",
+        f"- B = {_diag(p.input_gain)} N m/V^2",
+        f"- B_hat = {_diag(e.input_gain)} N m/V^2",
+        f"- **Lambda = B B_hat^-1 = {_diag(config.input_gain_mismatch)}**",
+        f"- J = {_fmt(p.inertia)} kg m^2, J_r = {p.rotor_inertia:g} kg m^2, motor lag {p.motor_time_constant:g} s",
+        f"- gains alpha = {_fmt(config.gains.alpha)}, k = {_fmt(config.gains.k)}, filter init {config.gains.filter_init}",
+        f"- V_b = {config.actuator.bias_voltage:g} V, V_max = {config.actuator.max_voltage:g} V",
+        f"- encoder {config.sensor.counts_per_rev} counts/rev, noise {config.sensor.noise:g}, seed {config.sensor.seed}",
+        f"- control {config.rates.control_hz:g} Hz, physics {config.rates.physics_hz:g} Hz",
+    ]
+    return "\n".join(lines)
+
+
+def summary(result: SimResult) -> dict:
+    """Exit status, metrics and versions of a run, flat (for AnyValues)."""
+    from .metrics import compute
+
+    values: dict = {"hover_twin_version": __version__, "rerun_sdk_version": rr.__version__, "mujoco_version": mujoco.__version__}
+    values["status"] = result.status.value
+    values["message"] = result.message
+    values["rows"] = result.n
+    for key, value in compute(result).as_dict().items():
+        values[key] = list(value) if isinstance(value, tuple) else value
+    return values
+
+
+def summary_markdown(result: SimResult, values: dict) -> str:
+    c = result.config
+    status = result.status.value + (f" ({result.message})" if result.message else "")
+    lines = [
+        f"# hover_twin {values['hover_twin_version']}: {c.scenario.name}, {c.scenario.duration:g} s",
+        "",
+        f"- **status: {status}**",
+        f"- initial Euler angles {_fmt(c.scenario.initial_euler_deg)} deg, seed {c.sensor.seed}",
+        f"- Lambda = {_diag(c.input_gain_mismatch)}",
+        "",
+        "| metric | value |",
+        "|---|---|",
+    ]
+    skip = {"hover_twin_version", "rerun_sdk_version", "mujoco_version", "status", "message"}
+    for key, value in values.items():
+        if key not in skip:
+            text = ", ".join(_fmt(float(v)) for v in value) if isinstance(value, list) else _fmt(value)
+            lines.append(f"| {key} | {text} |")
+    lines += ["", f"rerun-sdk {values['rerun_sdk_version']}, mujoco {values['mujoco_version']}"]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# the sink
+
+
+class _DeferSignals:
+    """Hold SIGINT/SIGTERM while a batch is being sent, so an interrupt never splits a batch.
+
+    The signal is re-delivered to the previous handler (KeyboardInterrupt by default) right after
+    the block. Off the main thread signal handlers cannot be set; then this does nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self):
+        self.pending: list[int] = []
+        self.previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.previous[s] = signal.signal(s, lambda signum, frame: self.pending.append(signum))
+        return self
+
+    def __exit__(self, *exc):
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
+        for signum in self.pending[:1]:
+            handler = self.previous[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
+        return False
+
+
+class RecordingSink:
+    """Sends a run to a recording stream column-wise, as a chunk observer of ``simulate``.
+
+    ``sink(result, k0, k1)`` is called by ``simulate(..., on_chunk=sink)`` after each chunk with the
+    rows [0, k1) so far; the sink sends the rows [sent, k1) that are new since its last send as one
+    ``send_columns`` per entity once ``batch_s`` of simulated time are pending or ``latency_s`` of
+    wall time have passed (``batch_s=0``: every chunk at once). ``finish(result)`` sends the rest,
+    the events and the summary. Static content (model, styles, configuration) is sent on creation.
+    """
+
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        config: RunConfig,
+        *,
+        plant=None,
+        batch_s: float = DEFAULT_BATCH_S,
+        latency_s: float = DEFAULT_LATENCY_S,
+        send_blueprint: bool = False,
+    ):
+        if plant is None:
+            from .simulate import cached_plant
+
+            plant = cached_plant(config.plant, config.rates)
+        self.rec = rec
+        self.config = config
+        self.model = plant.model
+        self.dt = config.rates.control_dt
+        self.batch_rows = max(1, int(round(batch_s / self.dt))) if batch_s > 0 else 1
+        self.latency_s = latency_s
+        self.sent = 0  # rows [0, sent) are out
+        self.events_sent = 0
+        self.finished = False
+        self.last_send = time.perf_counter()
+        p = config.plant
+        self.thrust_per_V2 = p.thrust_coef * p.voltage_const**2  # F = b (Kv V)^2
+        self._prepare_model()
+        if send_blueprint:
+            rec.send_blueprint(blueprint(), make_active=False, make_default=True)
+        self._log_static()
+
+    # -- static -----------------------------------------------------------------------------
+
+    def _prepare_model(self) -> None:
+        m = self.model
+        self.paths = body_paths(m)
+        self.frame_id = int(m.body(FRAME_BODY).id)
+        self.frame_path = self.paths[self.frame_id]
+        self.frame_pos = np.asarray(m.body_pos[self.frame_id], dtype=np.float32)
+        self.rotors = []  # (entity path, translation in the frame, unit hinge axis in the rotor body)
+        for i in range(1, 5):
+            b = int(m.body(f"rotor{i}").id)
+            joint = int(m.body_jntadr[b])
+            axis = np.array(m.jnt_axis[joint] if joint >= 0 else (0.0, 0.0, 1.0))
+            self.rotors.append((self.paths[b], np.asarray(m.body_pos[b], dtype=np.float32), axis / np.linalg.norm(axis)))
+        # arrow origins: thrust sites, lifted above the propeller tops
+        origins = []
+        for i in range(1, 5):
+            site = np.array(m.site_pos[m.site(f"thrust{i}").id])
+            b = int(m.body(f"rotor{i}").id)
+            tops = [m.geom_pos[g][2] + m.geom_size[g][2] for g in range(m.ngeom) if m.geom_bodyid[g] == b]
+            site[2] += (max(tops) if tops else 0.0) + 0.005
+            origins.append(site)
+        self.arrow_origins = np.array(origins, dtype=np.float32)
+
+    def _log_static(self) -> None:
+        rec, m, config = self.rec, self.model, self.config
+        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for g in _visible_geoms(m):
+            b = int(m.geom_bodyid[g])
+            parent = STAND if b == 0 else self.paths[b]
+            name = rr.escape_entity_path_part(m.geom(g).name or f"geom{g}")
+            arch = geom_archetype(m, g)
+            if arch is not None:
+                rec.log(f"{parent}/{name}", arch, static=True)
+        for b in range(1, m.nbody):  # fixed bodies (no joint): their pose once
+            if m.body_jntnum[b] == 0 and not any(b == int(m.body(f"rotor{i}").id) for i in range(1, 5)):
+                rec.log(self.paths[b], rr.Transform3D(translation=m.body_pos[b], quaternion=rr.Quaternion(xyzw=quat.to_xyzw(m.body_quat[b]))), static=True)
+        rec.log(self.frame_path, rr.TransformAxes3D(0.12), static=True)
+        rec.log(DESIRED, rr.TransformAxes3D(0.3), static=True)
+        for g in _visible_geoms(m):
+            if m.geom_bodyid[g] == self.frame_id and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                arch = geom_archetype(m, g, rgba=GHOST_RGBA)
+                rec.log(f"{DESIRED}/ghost/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", arch, static=True)
+        rec.log(
+            f"{self.frame_path}/thrust",
+            rr.Arrows3D(vectors=np.zeros((4, 3)), origins=self.arrow_origins, colors=[(250, 200, 20)] * 4, radii=0.006, labels=["F1", "F2", "F3", "F4"], show_labels=False),
+            static=True,
+        )
+
+        def style(entity: str, names, colors, widths=None):
+            rec.log(entity, rr.SeriesLines(names=list(names), colors=list(colors), widths=widths), static=True)
+
+        for axis in AXES:
+            style(ATTITUDE[axis], ATTITUDE_SERIES, [_BLUE, _ORANGE, _GREY], [2.0, 2.0, 1.0])
+        style(ERROR_ANGLE, ["error angle"], [_RED])
+        style(ERROR_EV, ["e_v1", "e_v2", "e_v3"], _TRIPLE)
+        style(VOLTAGE, [f"V{i}" for i in range(1, 5)], _QUAD)
+        refs = ["bias V_b"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
+        style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
+        style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], _QUAD)
+        names = {"u": "u", "p": "p", "eta": "eta", "ef": "e_f"}
+        for prefix, entity in CONTROLLER.items():
+            style(entity, [f"{names[prefix]}{i}" for i in (1, 2, 3)], _TRIPLE)
+
+        rec.log(META_CONFIG, rr.TextDocument(to_toml(config), media_type=rr.MediaType.TEXT), static=True)
+        rec.log(META_PARAMETERS, rr.TextDocument(parameters_markdown(config), media_type=rr.MediaType.MARKDOWN), static=True)
+        rec.log(META_PARAMETERS, rr.AnyValues(**parameters(config)), static=True)
+        rec.log(META_SUMMARY, rr.TextDocument(f"# hover_twin {__version__}\n\nrun in progress", media_type=rr.MediaType.MARKDOWN), static=True)
+
+    # -- temporal ---------------------------------------------------------------------------
+
+    def __call__(self, result: SimResult, k0: int, k1: int) -> None:
+        pending = k1 - self.sent
+        if pending >= self.batch_rows or (pending > 0 and time.perf_counter() - self.last_send >= self.latency_s):
+            self.send(result, k1)
+
+    def send(self, result: SimResult, k1: int | None = None) -> None:
+        """Send rows [sent, k1) (default: all rows of ``result``) and the new events."""
+        k1 = result.n if k1 is None else min(k1, result.n)
+        with _DeferSignals():
+            if k1 > self.sent:
+                self._send_rows(result, self.sent, k1)
+                self.sent = k1
+            self._send_events(result)
+        self.last_send = time.perf_counter()
+
+    def _columns(self, entity: str, index, scalars: np.ndarray) -> None:
+        self.rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=scalars), strict=True)
+
+    def _send_rows(self, result: SimResult, a: int, b: int) -> None:
+        rec, raw, dt = self.rec, result.raw, self.dt
+        n = b - a
+        index = rr.TimeColumn(TIMELINE, duration=np.arange(a, b) * dt)
+        q = raw[a:b, COL_QUAT]
+        q_des = result.quat_des_wxyz[a:b]
+        volts = raw[a:b, COL_VOLTAGE]
+
+        # 3D
+        pivot = np.broadcast_to(self.frame_pos, (n, 3))
+        rec.send_columns(self.frame_path, indexes=[index], columns=rr.Transform3D.columns(translation=pivot, quaternion=quat.to_xyzw(q)), strict=True)
+        rec.send_columns(DESIRED, indexes=[index], columns=rr.Transform3D.columns(translation=pivot, quaternion=quat.to_xyzw(q_des)), strict=True)
+        half = 0.5 * SPIN_DISPLAY_SCALE * raw[a:b, COL_ROTOR_ANGLE]
+        sin_half, cos_half = np.sin(half), np.cos(half)
+        for i, (path, pos, axis) in enumerate(self.rotors):
+            xyzw = np.empty((n, 4))
+            xyzw[:, :3] = sin_half[:, i : i + 1] * axis
+            xyzw[:, 3] = cos_half[:, i]
+            rec.send_columns(path, indexes=[index], columns=rr.Transform3D.columns(translation=np.broadcast_to(pos, (n, 3)), quaternion=xyzw), strict=True)
+        vectors = np.zeros((n, 4, 3), dtype=np.float32)
+        vectors[:, :, 2] = (THRUST_ARROW_M_PER_N * self.thrust_per_V2) * volts * volts
+        rec.send_columns(
+            f"{self.frame_path}/thrust", indexes=[index], columns=rr.Arrows3D.columns(vectors=vectors.reshape(-1, 3)).partition(np.full(n, 4)), strict=True
+        )
+
+        # time series
+        euler = np.degrees(quat.to_euler_array(q))
+        euler_des = np.degrees(quat.to_euler_array(q_des))
+        euler_meas = np.degrees(quat.to_euler_array(raw[a:b, COL_QUAT_MEAS]))
+        for i, axis in enumerate(AXES):
+            self._columns(ATTITUDE[axis], index, np.column_stack([euler[:, i], euler_des[:, i], euler_meas[:, i]]))
+        err = quat.error_array(q, q_des)
+        self._columns(ERROR_ANGLE, index, quat.angle_deg_array(err))
+        self._columns(ERROR_EV, index, err[:, 1:])
+        self._columns(VOLTAGE, index, volts)
+        self._columns(ROTOR_SPEED, index, raw[a:b, COL_ROTOR_SPEED])
+        for prefix, entity in CONTROLLER.items():
+            cols = _signal_columns(result, prefix)
+            if cols is not None:
+                self._columns(entity, index, raw[a:b, cols])
+        refs = [self.config.actuator.bias_voltage] + ([self.config.actuator.max_voltage] if math.isfinite(self.config.actuator.max_voltage) else [])
+        ends = sorted({a, b - 1})
+        self._columns(VOLTAGE_REF, rr.TimeColumn(TIMELINE, duration=np.array(ends) * dt), np.tile(refs, (len(ends), 1)))
+
+    def _send_events(self, result: SimResult) -> None:
+        new = result.events[self.events_sent :]
+        if not new:
+            return
+        status_prefix = f"{result.status.value}:"
+        levels = [_status_level(result.status) if text.startswith(status_prefix) else rr.TextLogLevel.WARN for _, text in new]
+        self.rec.send_columns(
+            EVENTS,
+            indexes=[rr.TimeColumn(TIMELINE, duration=[t for t, _ in new])],
+            columns=rr.TextLog.columns(text=[text for _, text in new], level=levels),
+            strict=True,
+        )
+        self.events_sent = len(result.events)
+
+    def finish(self, result: SimResult) -> None:
+        """Send what is left, the exit status (as an event) and the summary metrics (static). Once."""
+        if self.finished:
+            return
+        self.send(result)
+        with _DeferSignals():
+            t_end = result.n * self.dt
+            if not any(text.startswith(f"{result.status.value}:") for _, text in result.events):
+                text = f"exit status: {result.status.value}" + (f" ({result.message})" if result.message else "") + f" after {t_end:g} s"
+                self.rec.log(EVENTS, rr.TextLog(text, level=_status_level(result.status)), static=False) if False else None
+                self.rec.send_columns(
+                    EVENTS,
+                    indexes=[rr.TimeColumn(TIMELINE, duration=[t_end])],
+                    columns=rr.TextLog.columns(text=[text], level=[_status_level(result.status)]),
+                    strict=True,
+                )
+            values = summary(result)
+            self.rec.log(META_SUMMARY, rr.TextDocument(summary_markdown(result, values), media_type=rr.MediaType.MARKDOWN), static=True)
+            self.rec.log(META_SUMMARY, rr.AnyValues(**values), static=True)
+        self.finished = True
+
+
+def _status_level(status: ExitStatus) -> str:
+    if status is ExitStatus.COMPLETED:
+        return rr.TextLogLevel.INFO
+    if status is ExitStatus.INTERRUPTED:
+        return rr.TextLogLevel.WARN
+    return rr.TextLogLevel.ERROR
+
+
+def _signal_columns(result: SimResult, prefix: str) -> list[int] | None:
+    from .result import COL_CONTROLLER
+
+    names = [f"{prefix}{i}" for i in (1, 2, 3)]
+    if not all(name in result.controller_signals for name in names):
+        return None
+    return [COL_CONTROLLER + result.controller_signals.index(name) for name in names]
+
+
+def log_result(rec: rr.RecordingStream, result: SimResult, *, plant=None, send_blueprint: bool = True) -> RecordingSink:
+    """Log a finished run to ``rec``: static content, every row column-wise, events and summary."""
+    sink = RecordingSink(rec, result.config, plant=plant, send_blueprint=send_blueprint)
+    sink.finish(result)
+    return sink
+
+
+# --------------------------------------------------------------------------------------------
+# sinks for the command line
+
+
+def grpc_url(text: str | None) -> str:
+    """A gRPC proxy URL from ``--connect``'s argument: none = the default, a port = on 127.0.0.1."""
+    if text is None or text == "":
+        return DEFAULT_GRPC_URL
+    if text.isdigit():
+        port = int(text)
+        if not 0 < port < 65536:
+            raise RecordingError(f"--connect: port out of range: {text}")
+        return f"rerun+http://127.0.0.1:{port}/proxy"
+    try:
+        rr.GrpcSink(text)
+    except Exception as exc:
+        raise RecordingError(f"--connect: {str(exc).splitlines()[0]}") from None
+    return text
+
+
+def check_reachable(url: str, timeout_s: float = 2.0) -> None:
+    """Fail before simulating if nothing listens at the URL's host and port."""
+    parsed = urllib.parse.urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "https://", 1))
+    host = parsed.hostname or "127.0.0.1"
+    port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise RecordingError(f"--connect: no Rerun server at {url} ({exc.strerror or exc})") from None
+
+
+@contextlib.contextmanager
+def open_recording(
+    config: RunConfig,
+    *,
+    rrd: Path | str | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+    recording_id: str | uuid.UUID | None = None,
+    batch_s: float = DEFAULT_BATCH_S,
+    latency_s: float = DEFAULT_LATENCY_S,
+    flush_timeout_s: float = 10.0,
+) -> Iterator[RecordingSink]:
+    """A recording stream with the requested sinks and the default blueprint; yields its sink.
+
+    ``rrd``: the recording is written to a temporary file beside it and renamed onto it only when
+    the block ends without an exception (after the footer is written), so no half file ever
+    carries the final name. ``spawn``: start a viewer and stream to it. ``connect``: a gRPC URL.
+    """
+    from .output import atomic_path
+
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_path(Path(rrd))) if rrd is not None else None
+        rec = new_recording(config, recording_id=recording_id)
+        sinks = []
+        if tmp is not None:
+            sinks.append(rr.FileSink(str(tmp)))
+        if spawn:
+            try:
+                rec.spawn(connect=False)
+            except Exception as exc:
+                raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+            sinks.append(rr.GrpcSink(DEFAULT_GRPC_URL))
+        if connect is not None and connect != DEFAULT_GRPC_URL or (connect == DEFAULT_GRPC_URL and not spawn):
+            sinks.append(rr.GrpcSink(connect))
+        rec.set_sinks(*sinks, default_blueprint=blueprint())
+        stack.callback(rec.disconnect)  # runs before the rename: the footer is in the file
+        if spawn or connect is not None:
+            stack.callback(_flush_quietly, rec, flush_timeout_s)
+        yield RecordingSink(rec, config, batch_s=batch_s, latency_s=latency_s)
+
+
+def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:
+    try:
+        rec.flush(timeout_sec=timeout_s)
+    except Exception as exc:  # a viewer that went away must not cost the run's files
+        import sys
+
+        print(f"hover-twin: warning: streaming: {str(exc).splitlines()[0] if str(exc) else exc}", file=sys.stderr)
+
+
+def record_run(config: RunConfig, **sinks) -> SimResult:
+    """Simulate ``config`` and record it (``rrd=``, ``spawn=``, ``connect=`` as in :func:`open_recording`)."""
+    from .simulate import simulate
+
+    with open_recording(config, **sinks) as sink:
+        result = simulate(config, on_chunk=sink)
+        sink.finish(result)
+    return result
+
+
+def measure_recording_overhead(config: RunConfig | None = None, *, repeats: int = 5, folder: Path | str | None = None) -> dict:
+    """Wall time of a run with an .rrd recording against the same run without; medians of ``repeats``.
+
+    Returns ``overhead_fraction`` (median recorded / median plain - 1), ``file_bytes`` (size of the
+    .rrd), the two medians ``plain_s`` and ``recorded_s``, and ``repeats``.
+    """
+    from .simulate import cached_plant, simulate
+
+    config = config if config is not None else RunConfig()
+    cached_plant(config.plant, config.rates)
+    simulate(config)  # warm up: model compile, lookup tables, imports
+    plain, recorded = [], []
+    size = 0
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        path = Path(tmp) / "run.rrd"
+        record_run(config, rrd=path)  # warm up rerun
+        for _ in range(repeats):
+            start = time.perf_counter()
+            simulate(config)
+            plain.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            record_run(config, rrd=path)
+            recorded.append(time.perf_counter() - start)
+            size = os.path.getsize(path)
+    plain_s, recorded_s = statistics.median(plain), statistics.median(recorded)
+    return {
+        "overhead_fraction": recorded_s / plain_s - 1.0,
+        "file_bytes": size,
+        "plain_s": plain_s,
+        "recorded_s": recorded_s,
+        "repeats": repeats,
+    }
