@@ -41,8 +41,12 @@ def _half_angle_tables(counts_per_rev: int) -> tuple[list[float], list[float]]:
     return [math.cos(0.5 * (res * n)) for n in ns], [math.sin(0.5 * (res * n)) for n in ns]
 
 
+# MuJoCo treats |ctrl| > 1e10 (ctrl = V^2, i.e. V > 1e5 V) like NaN: it zeroes every actuator force
+MAX_SANE_VOLTAGE_SUM = 1e5
+
+
 class NonFiniteCommand(ArithmeticError):
-    """The controller produced a NaN or infinite input."""
+    """The controller produced a NaN, infinite or, for MuJoCo, out-of-range input."""
 
 
 def modular_period(sensor: GimbalSensor, controller: Controller, vmap: VoltageMap, with_spin: bool) -> PeriodFn:
@@ -52,9 +56,8 @@ def modular_period(sensor: GimbalSensor, controller: Controller, vmap: VoltageMa
         meas = measure(w, x, y, z, noise)
         out = step(meas, q_des)
         v1, v2, v3, v4, mask = vmap(out[0], out[1], out[2])
-        s = v1 + v2 + v3 + v4
-        if s - s != 0.0:
-            raise NonFiniteCommand(f"non-finite command u = ({out[0]!r}, {out[1]!r}, {out[2]!r})")
+        if not v1 + v2 + v3 + v4 < MAX_SANE_VOLTAGE_SUM:  # also False for NaN
+            raise NonFiniteCommand(f"non-finite or out-of-range command u = ({out[0]!r}, {out[1]!r}, {out[2]!r})")
         sq = (v1 * v1, v2 * v2, v3 * v3, v4 * v4)
         return (sq + (v1, v2, v3, v4) if with_spin else sq), meas + (v1, v2, v3, v4, mask) + out
 
@@ -172,9 +175,8 @@ def fused_period(
             v3, mask = vmax, mask | 4
         if v4 > vmax:
             v4, mask = vmax, mask | 8
-        s = v1 + v2 + v3 + v4
-        if s - s != 0.0:
-            raise NonFiniteCommand(f"non-finite command u = ({u1!r}, {u2!r}, {u3!r})")
+        if not v1 + v2 + v3 + v4 < MAX_SANE_VOLTAGE_SUM:  # also False for NaN
+            raise NonFiniteCommand(f"non-finite or out-of-range command u = ({u1!r}, {u2!r}, {u3!r})")
         tail = (qs, qx, qy, qz, v1, v2, v3, v4, mask, u1, u2, u3, e1, e2, e3, es, o1, o2, o3, k1, k2, k3, f1, f2, f3)
         if with_spin:
             return (v1 * v1, v2 * v2, v3 * v3, v4 * v4, v1, v2, v3, v4), tail

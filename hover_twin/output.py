@@ -73,6 +73,41 @@ def csv_table(result: SimResult) -> np.ndarray:
     )
 
 
+class CsvSink:
+    """Chunk observer that streams rows into ``path``: a temporary file beside it until closed.
+
+    Use as a context manager around ``simulate(..., on_chunk=sink)``: a normal end (completed,
+    faulted or interrupted run) renames the file into place; an exception removes it.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._tmp: Path | None = None
+        self._file = None
+        self.rows = 0
+
+    def __enter__(self) -> "CsvSink":
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=self.path.parent if str(self.path.parent) else ".")
+        self._tmp = Path(tmp)
+        self._file = os.fdopen(fd, "w", newline="")
+        self._file.write(",".join(CSV_COLUMNS) + "\n")
+        return self
+
+    def __call__(self, chunk: SimResult, k0: int, k1: int) -> None:
+        np.savetxt(self._file, csv_table(chunk), delimiter=",", fmt="%.10g")
+        self.rows += chunk.n
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        assert self._file is not None and self._tmp is not None
+        self._file.close()
+        if exc_type is None:
+            os.replace(self._tmp, self.path)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self._tmp)
+
+
 def write_csv(result: SimResult, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        np.savetxt(tmp, csv_table(result), delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.10g")
+    """The rows of a finished result, atomically."""
+    with CsvSink(path) as sink:
+        sink(result, result.first_period, result.first_period + result.n)

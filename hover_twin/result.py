@@ -5,11 +5,15 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import quat
 from .params import RunConfig
+
+if TYPE_CHECKING:
+    from .metrics import Metrics
 
 # Column layout of the raw per-period table (one row per control period, state at its start).
 COL_QUAT = slice(0, 4)  # true quat_wxyz
@@ -47,6 +51,8 @@ class SimResult:
     message: str = ""
     wall_time_s: float = 0.0
     events: list[tuple[float, str]] = field(default_factory=list)  # (time_s, text)
+    first_period: int = 0  # run index of the first row (> 0 for a chunk or a streamed run's tail)
+    summary: "Metrics | None" = None  # metrics over all rows of a streamed run, whose rows are not all here
 
     @property
     def n(self) -> int:
@@ -54,7 +60,7 @@ class SimResult:
 
     @cached_property
     def time_s(self) -> np.ndarray:
-        return np.arange(self.n) * self.config.rates.control_dt
+        return np.arange(self.first_period, self.first_period + self.n) * self.config.rates.control_dt
 
     @property
     def quat_wxyz(self) -> np.ndarray:

@@ -2,9 +2,14 @@
 
 Per control period k: read the true state, measure, run the controller, map to voltages, write
 ctrl (held over the period: zero-order hold) and step the physics ``substeps`` times. One row per
-period goes into a small list buffer that is moved into the preallocated result table every
-``chunk_periods`` (one second by default), where faults are also checked and an observer (live
-Rerun streaming) may look at the rows so far.
+period goes into a small list buffer that is moved into the result table every ``chunk_periods``
+(one second by default); there faults are checked and observers (CSV writer, Rerun stream) get the
+chunk. The reference and the noise are drawn chunk by chunk from one seeded generator, which gives
+the same numbers as one draw for the whole run.
+
+Memory: with ``keep_history`` (the default up to KEEP_HISTORY_MAX_PERIODS periods) the result holds
+every row; without, only the last chunk, and the metrics are accumulated as the run goes, so a run
+of any length needs the same memory.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from .reference import desired_quat
 from .result import COL_OMEGA, COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from .sensor import GimbalSensor, noise_multipliers
 from .kernel import NonFiniteCommand, fused_period, modular_period
+from .metrics import MetricsAccumulator
 
 OMEGA_MAX_RAD_S = 50.0  # |omega_B| beyond this is no test bed any more: the run diverged
 PHYSICS_WARNINGS = (
@@ -38,7 +44,10 @@ PHYSICS_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
 
+KEEP_HISTORY_MAX_PERIODS = 300_000  # 10 min at 500 Hz, ~100 MB of rows; longer runs stream
+
 ChunkObserver = Callable[[SimResult, int, int], None]
+"""Called after each chunk with a result holding just rows k0..k1-1 (``first_period`` = k0)."""
 
 
 @lru_cache(maxsize=16)
@@ -52,12 +61,22 @@ def initial_quat(config: RunConfig) -> tuple[float, float, float, float]:
     return quat.from_euler(roll, pitch, yaw)
 
 
+class RunInputs:
+    """The reference and the noise multipliers of one run, chunk by chunk, from one seeded generator."""
+
+    def __init__(self, config: RunConfig):
+        self.config = config
+        self.rng = np.random.default_rng(config.sensor.seed)
+
+    def chunk(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray]:
+        """(k1-k0, 4) quat_des_wxyz and noise rows; call with consecutive ranges from 0."""
+        t = np.arange(k0, k1) * self.config.rates.control_dt
+        return desired_quat(self.config.scenario, t), noise_multipliers(self.rng, k1 - k0, self.config.sensor.noise)
+
+
 def run_inputs(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Reference (n, 4) and noise multipliers (n, 4) of a run; drawn up front from one seeded RNG."""
-    n = config.n_periods
-    t = np.arange(n) * config.rates.control_dt
-    rng = np.random.default_rng(config.sensor.seed)
-    return desired_quat(config.scenario, t), noise_multipliers(rng, n, config.sensor.noise)
+    """Reference (n, 4) and noise multipliers (n, 4) of a whole run: the rows a run sees."""
+    return RunInputs(config).chunk(0, config.n_periods)
 
 
 def physics_warnings(data: mujoco.MjData) -> list[str]:
@@ -72,49 +91,73 @@ def simulate(
     on_chunk: ChunkObserver | None = None,
     chunk_periods: int | None = None,
     fused: bool = True,
+    keep_history: bool | None = None,
 ) -> SimResult:
     """Run one closed loop and return its result; a fault of the run ends it with a status, not an exception.
 
     ``fused=False`` runs the paper's controller through the modular sensor/controller/actuator
-    objects instead of the fused kernel (same numbers, slower; for tests).
+    objects instead of the fused kernel (same numbers, slower; for tests). ``on_chunk`` is an
+    observer or a sequence of them. ``keep_history=None`` keeps every row for runs up to
+    KEEP_HISTORY_MAX_PERIODS periods.
     """
     plant = plant if plant is not None else cached_plant(config.plant, config.rates)
     ctl = controller if controller is not None else make_controller(config.gains, config.estimates, config.rates.control_dt)
-    return ClosedLoop(config, plant, ctl, on_chunk=on_chunk, chunk_periods=chunk_periods, fused=fused).run()
+    return ClosedLoop(
+        config, plant, ctl, on_chunk=on_chunk, chunk_periods=chunk_periods, fused=fused, keep_history=keep_history
+    ).run()
 
 
 class ClosedLoop:
     """One run's state: MjData, shim, controller, result table. Use once."""
 
-    def __init__(self, config: RunConfig, plant: Plant, controller: Controller, *, on_chunk=None, chunk_periods=None, fused=True):
+    def __init__(
+        self, config: RunConfig, plant: Plant, controller: Controller, *, on_chunk=None, chunk_periods=None, fused=True, keep_history=None
+    ):
         self.config = config
         self.fused = fused
         self.plant = plant
         self.controller = controller
-        self.on_chunk = on_chunk
+        if on_chunk is None:
+            self.observers: tuple = ()
+        elif callable(on_chunk):
+            self.observers = (on_chunk,)
+        else:
+            self.observers = tuple(on_chunk)
         self.chunk = chunk_periods if chunk_periods else max(1, int(round(config.rates.control_hz)))
         self.names = tuple(controller.signal_names)
         self.n = config.n_periods
-        self.raw = np.empty((self.n, N_STATE_COLS + len(self.names)))
-        self.q_des, self.noise = run_inputs(config)
+        self.keep = keep_history if keep_history is not None else self.n <= KEEP_HISTORY_MAX_PERIODS
+        rows = self.n if self.keep else min(self.chunk, self.n)
+        self.raw = np.empty((rows, N_STATE_COLS + len(self.names)))
+        self.q_des = np.empty((rows, 4))
+        self.inputs = RunInputs(config)
+        self.metrics = None if self.keep else MetricsAccumulator(config)
         self.in_flight: list = []
-        self.rows_flushed = 0
+        self.inputs_chunk: tuple = (np.empty((0, 4)), np.empty((0, 4)))
+        self.sat_seen = False
+        self.rows_flushed = 0  # rows of the run done and handed on
+        self.table_start = 0  # run index of raw[0]
         self.events: list[tuple[float, str]] = []
+        self.mujoco_messages: list[str] = []
         self.data = plant.new_data()
         self.data.qpos[plant.pivot_qpos : plant.pivot_qpos + 4] = initial_quat(config)
         mujoco.mj_forward(plant.model, self.data)
 
-    def result(self, rows: int, status: ExitStatus, message: str, wall_time_s: float = 0.0) -> SimResult:
+    def view(self, k0: int, k1: int, status: ExitStatus, message: str, wall_time_s: float = 0.0) -> SimResult:
+        """Rows k0..k1-1 of the run as a result (they must be in the table)."""
+        i0, i1 = k0 - self.table_start, k1 - self.table_start
         return SimResult(
             config=self.config,
-            raw=self.raw[:rows],
+            raw=self.raw[i0:i1],
             controller_signals=self.names,
-            quat_des_wxyz=self.q_des[:rows],
+            quat_des_wxyz=self.q_des[i0:i1],
             status=status,
             message=message,
             wall_time_s=wall_time_s,
             events=self.events,
-        )
+            first_period=k0,
+            summary=self.metrics.result(k1, status) if self.metrics is not None else None,
+        )  # in a streamed run the summary covers every row so far, not only these
 
     def period_fn(self):
         """The fused kernel for the paper's controller, the modular composition for any other."""
@@ -131,24 +174,132 @@ class ClosedLoop:
         # still scan the buffered rows over and over (about 18 % of the run time). Restored after.
         gc_was_enabled = gc.isenabled()
         gc.disable()
+        # MuJoCo's own warning handler prints and appends to MUJOCO_LOG.TXT in the working folder;
+        # during a run its messages become the run's events instead (the handler is restored after)
+        previous_handler = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self._mujoco_warning)
         try:
             rows, status, message = self._run()
         except KeyboardInterrupt:
             # keep the rows of the chunk in flight that were complete before the interrupt
-            base, partial = self.rows_flushed, self.in_flight
-            if partial:
-                self.raw[base : base + len(partial)] = partial
-            rows = base + len(partial)
+            rows = self.rows_flushed
             status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
+            if self.in_flight:  # complete rows of the chunk that was running: keep and hand them on
+                rows, status, message = self._flush(rows, self.in_flight, status, message)
         finally:
+            mujoco.set_mju_user_warning(previous_handler)
             if gc_was_enabled:
                 gc.enable()
         if message:
             self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
-        return self.result(rows, status, message, time.perf_counter() - start)
+        return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start)
+
+    def period_fn(self):
+        """The fused kernel for the paper's controller, the modular composition for any other."""
+        config, ctl = self.config, self.controller
+        with_spin = bool(self.plant.spin_actuators)
+        if type(ctl) is QuaternionFilterController and self.fused:
+            return fused_period(config.sensor, ctl, config.actuator, with_spin)
+        ctl.reset()
+        return modular_period(GimbalSensor(config.sensor), ctl, VoltageMap(config.actuator), with_spin)
+
+    def run(self) -> SimResult:
+        start = time.perf_counter()
+        # The loop allocates only acyclic floats, tuples and lists; the cyclic collector would
+        # still scan the buffered rows over and over (about 18 % of the run time). Restored after.
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        # MuJoCo's own warning handler prints and appends to MUJOCO_LOG.TXT in the working folder;
+        # during a run its messages become the run's events instead (the handler is restored after)
+        previous_handler = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self._mujoco_warning)
+        try:
+            rows, status, message = self._run()
+        except KeyboardInterrupt:
+            # keep the rows of the chunk in flight that were complete before the interrupt
+            rows = self.rows_flushed
+            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
+            if self.in_flight:  # complete rows of the chunk that was running: keep and hand them on
+                rows, status, message = self._flush(rows, self.in_flight, status, message)
+        finally:
+            mujoco.set_mju_user_warning(previous_handler)
+            if gc_was_enabled:
+                gc.enable()
+        if message:
+            self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
+        return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start)
+
+    def _warning_text(self) -> str:
+        counts = ", ".join(physics_warnings(self.data)) or "no warning counted"
+        return f"{self.mujoco_messages[0]} ({counts})" if self.mujoco_messages else counts
+
+    def _mujoco_warning(self, text: str) -> None:
+        self.mujoco_messages.append(text)
+        self.events.append((self.data.time, f"MuJoCo: {text}"))
+
+    def _flush(self, k0: int, rows: list, status: ExitStatus, message: str) -> int:
+        """Move complete rows for k0.. into the table, hand them to the observers; return the new end."""
+        k = k0 + len(rows)
+        if not self.keep:
+            self.table_start = k0
+        i0 = k0 - self.table_start
+        self.raw[i0 : i0 + len(rows)] = rows
+        self.in_flight = []
+        self.rows_flushed = k
+        chunk = self.view(k0, k, status, message)
+        if self.metrics is not None:
+            self.metrics.update(chunk)
+            chunk.summary = self.metrics.result(k, status)
+        for observer in self.observers:
+            observer(chunk, k0, k)
+        return k
+
+    def _warning_text(self) -> str:
+        counts = ", ".join(physics_warnings(self.data)) or "no warning counted"
+        return f"{self.mujoco_messages[0]} ({counts})" if self.mujoco_messages else counts
+
+    def _mujoco_warning(self, text: str) -> None:
+        self.mujoco_messages.append(text)
+        self.events.append((self.data.time, f"MuJoCo: {text}"))
+
+    def _flush(self, k0: int, rows: list, status: ExitStatus, message: str) -> tuple[int, ExitStatus, str]:
+        """Move complete rows for k0.. into the table, check them, hand them on; return the new end."""
+        config, dt = self.config, self.config.rates.control_dt
+        if not self.keep:
+            self.table_start = k0
+        i0 = k0 - self.table_start
+        k = k0 + len(rows)
+        if rows:
+            self.raw[i0 : i0 + len(rows)] = rows
+            q_des, _ = self.inputs_chunk
+            self.q_des[i0 : i0 + len(rows)] = q_des[: len(rows)]
+        self.in_flight = []
+        # |omega_B| is checked here, on the chunk, rather than per period: the run then ends at the
+        # first row beyond the limit exactly as if it had been stopped there
+        omega = self.raw[i0 : k - self.table_start, COL_OMEGA]
+        beyond = np.nonzero(np.einsum("ij,ij->i", omega, omega) > OMEGA_MAX_RAD_S**2)[0]
+        if beyond.size:
+            k = k0 + int(beyond[0])
+            status = ExitStatus.DIVERGED
+            speed = np.linalg.norm(omega[beyond[0]])
+            message = f"|omega_B| = {speed:.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s at t = {k * dt:.3f} s"
+        self.rows_flushed = k
+        sat = self.raw[i0 : k - self.table_start, COL_SAT_MASK]
+        if not self.sat_seen and sat.any():
+            self.sat_seen = True
+            first = k0 + int(np.argmax(sat != 0))
+            self.events.append((first * dt, f"a motor reached V_max = {config.actuator.max_voltage:g} V"))
+        if k > k0:
+            chunk = self.view(k0, k, status, message)
+            if self.metrics is not None:
+                self.metrics.update(chunk)
+                chunk.summary = self.metrics.result(k, status)
+            for observer in self.observers:
+                observer(chunk, k0, k)
+        return k, status, message
 
     def _run(self) -> tuple[int, ExitStatus, str]:
-        config, plant, data, raw, n = self.config, self.plant, self.data, self.raw, self.n
+        config, plant, data, n = self.config, self.plant, self.data, self.n
         model = plant.model
         # memoryviews on MjData's own buffers: a list out and a packed write in cost half of numpy's
         qpos_list, qvel_list = memoryview(data.qpos).tolist, memoryview(data.qvel).tolist
@@ -157,22 +308,19 @@ class ClosedLoop:
         has_rotors = bool(plant.spin_actuators)
         pad = (0.0, 0.0, 0.0, 0.0)
         period = self.period_fn()
-        q_des_rows, noise_rows = self.q_des.tolist(), self.noise.tolist()
         mj_step = mujoco.mj_step
         substeps = config.rates.substeps
-        dt = config.rates.control_dt
-        omega_max_sq = OMEGA_MAX_RAD_S**2
         status, message = ExitStatus.COMPLETED, ""
-        sat_seen = False
+        mujoco_messages = self.mujoco_messages  # filled by the warning handler during mj_step
 
         k0 = 0
         while k0 < n and status is ExitStatus.COMPLETED:
             k1 = min(k0 + self.chunk, n)
+            self.inputs_chunk = q_des_chunk, noise_chunk = self.inputs.chunk(k0, k1)
             rows: list = []
-            self.in_flight = rows  # complete rows not yet in ``raw``: kept on an interrupt
+            self.in_flight = rows  # complete rows not yet in the table: kept on an interrupt
             append = rows.append
-            t_prev = data.time
-            for noise, q_des in zip(noise_rows[k0:k1], q_des_rows[k0:k1]):
+            for noise, q_des in zip(noise_chunk.tolist(), q_des_chunk.tolist()):
                 qp = qpos_list()
                 qv = qvel_list()
                 try:
@@ -191,34 +339,15 @@ class ClosedLoop:
                 row += tail
                 append(row)
                 mj_step(model, data, substeps)
-                t_now = data.time
-                if t_now <= t_prev:
-                    status = ExitStatus.PHYSICS_FAULT
-                    message = f"MuJoCo reset the state (time went from {t_prev:.4f} s to {t_now:.4f} s): {', '.join(physics_warnings(data)) or 'no warning'}"
+                if mujoco_messages:  # MuJoCo warned inside this step (and may have reset the state)
+                    status, message = ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {self._warning_text()}"
                     break
-                t_prev = t_now
-            k = k0 + len(rows)
-            if rows:
-                raw[k0:k] = rows
-            self.in_flight = []
-            # |omega_B| is checked here, on the chunk, rather than per period: the run then ends at
-            # the first row beyond the limit exactly as if it had been stopped there
-            omega = raw[k0:k, COL_OMEGA]
-            beyond = np.nonzero(np.einsum("ij,ij->i", omega, omega) > omega_max_sq)[0]
-            if beyond.size:
-                k = k0 + int(beyond[0])
-                status = ExitStatus.DIVERGED
-                message = f"|omega_B| = {np.linalg.norm(raw[k, COL_OMEGA]):.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s at t = {k * dt:.3f} s"
-            self.rows_flushed = k
             if status is ExitStatus.COMPLETED:
-                warns = physics_warnings(data)
-                if warns:
-                    status, message = ExitStatus.PHYSICS_FAULT, f"MuJoCo warnings: {', '.join(warns)}"
-            if not sat_seen and k > k0 and raw[k0:k, COL_SAT_MASK].any():
-                sat_seen = True
-                first = k0 + int(np.argmax(raw[k0:k, COL_SAT_MASK] != 0))
-                self.events.append((first * dt, f"a motor reached V_max = {config.actuator.max_voltage:g} V"))
-            if self.on_chunk is not None and k > k0:
-                self.on_chunk(self.result(k, status, message), k0, k)
-            k0 = k
+                expected_time = (k0 + len(rows)) * config.rates.control_dt
+                if physics_warnings(data):
+                    status, message = ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {self._warning_text()}"
+                elif abs(data.time - expected_time) > 0.5 * config.rates.physics_dt:
+                    status = ExitStatus.PHYSICS_FAULT
+                    message = f"MuJoCo time {data.time:.4f} s, expected {expected_time:.4f} s (a reset?)"
+            k0, status, message = self._flush(k0, rows, status, message)
         return k0, status, message

@@ -134,12 +134,45 @@ def test_interrupt_keeps_completed_rows():
     np.testing.assert_array_equal(r.raw, simulate(SHORT).raw[:1000])
 
 
-def test_chunk_observer_sees_growing_prefixes():
-    seen = []
-    simulate(SHORT, on_chunk=lambda res, k0, k1: seen.append((k0, k1, res.n)), chunk_periods=400)
-    assert seen[0] == (0, 400, 400)
+def test_chunk_observers_see_each_chunk_once_in_order():
+    seen, chunks = [], []
+
+    def observer(chunk, k0, k1):
+        seen.append((k0, k1, chunk.n, chunk.first_period))
+        chunks.append(chunk.raw.copy())
+
+    full = simulate(SHORT, on_chunk=[observer], chunk_periods=400)
+    assert seen[0] == (0, 400, 400, 0)
     assert seen[-1][1] == SHORT.n_periods
-    assert all(b == c for _, b, c in seen)
+    assert all(k1 - k0 == n and f == k0 for k0, k1, n, f in seen)
+    assert all(a[1] == b[0] for a, b in zip(seen, seen[1:]))
+    np.testing.assert_array_equal(np.concatenate(chunks), full.raw)
+
+
+def test_chunked_inputs_equal_one_draw_for_the_whole_run():
+    from hover_twin.simulate import RunInputs, run_inputs
+
+    q_des, noise = run_inputs(SHORT)
+    inputs = RunInputs(SHORT)
+    parts = [inputs.chunk(a, b) for a, b in [(0, 7), (7, 500), (500, 501), (501, SHORT.n_periods)]]
+    np.testing.assert_array_equal(np.concatenate([p[0] for p in parts]), q_des)
+    np.testing.assert_array_equal(np.concatenate([p[1] for p in parts]), noise)
+
+
+def test_streamed_run_keeps_one_chunk_and_the_same_metrics():
+    from hover_twin.metrics import compute
+
+    config = _with(SHORT, scenario=dict(duration=12.0))
+    kept = simulate(config)
+    tail = []
+    streamed = simulate(config, keep_history=False, chunk_periods=500, on_chunk=lambda c, k0, k1: tail.append(c.raw.copy()))
+    assert streamed.raw.shape[0] <= 500 and streamed.first_period == config.n_periods - streamed.n
+    np.testing.assert_array_equal(np.concatenate(tail), kept.raw)
+    np.testing.assert_array_equal(streamed.raw, kept.raw[streamed.first_period :])
+    np.testing.assert_array_equal(streamed.time_s, kept.time_s[streamed.first_period :])
+    a, b = compute(streamed).as_dict(), compute(kept).as_dict()
+    for key in a:
+        assert np.asarray(a[key]) == pytest.approx(np.asarray(b[key]), rel=1e-12, nan_ok=True), key
 
 
 def test_tilt_limit_holds_during_a_run_that_would_exceed_it():
@@ -152,3 +185,46 @@ def test_tilt_limit_holds_during_a_run_that_would_exceed_it():
     free = simulate(dataclasses.replace(config, plant=dataclasses.replace(config.plant, tilt_limit_deg=math.inf)))
     tilt_free = np.degrees(np.arccos(np.clip(1 - 2 * (free.quat_wxyz[:, 1] ** 2 + free.quat_wxyz[:, 2] ** 2), -1, 1)))
     assert tilt_free.max() > 42.0
+
+
+class Huge(QuaternionFilterController):
+    """Finite but absurd commands after a while: MuJoCo's accelerations blow up."""
+
+    def reset(self):
+        super().reset()
+        self.count = 0
+
+    def step(self, q, qd):
+        self.count += 1
+        out = super().step(q, qd)
+        return out if self.count <= 300 else (1e300, -1e300, 1e300) + out[3:]
+
+
+def test_command_beyond_mujocos_range_is_caught_before_mujoco_sees_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    config = dataclasses.replace(RunConfig().ideal(), scenario=ScenarioParams(duration=2.0))  # no V_max to clip
+    r = simulate(config, controller=Huge(config.gains, config.estimates, config.rates.control_dt))
+    # ctrl = V^2 beyond 1e10 would make MuJoCo switch every motor off: caught before it is written
+    assert r.status is ExitStatus.CONTROLLER_FAULT, r.status
+    assert "out-of-range" in r.message
+    assert r.n == 300
+    assert np.isfinite(r.raw).all()
+    np.testing.assert_array_equal(r.raw[:300], simulate(config).raw[:300])
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_mujoco_warning_is_a_physics_fault_named_after_the_warning(tmp_path, monkeypatch):
+    """A plant whose physics blows up (a bad model the loop cannot see): NaN state, MuJoCo resets."""
+    monkeypatch.chdir(tmp_path)
+    config = dataclasses.replace(RunConfig().ideal(), scenario=ScenarioParams(duration=2.0))
+    from hover_twin.simulate import ClosedLoop, cached_plant
+
+    plant = cached_plant(config.plant, config.rates)
+    loop = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt))
+    loop.data.qvel[0] = math.nan  # as if the state had gone bad inside MuJoCo
+    r = loop.run()
+    assert r.status is ExitStatus.PHYSICS_FAULT
+    assert "QVEL" in r.message or "QACC" in r.message
+    assert r.n <= 1
+    assert any("MuJoCo:" in text for _, text in r.events)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
