@@ -7,6 +7,7 @@ Exit codes: 0 done, 2 bad input (one line on stderr), 3 the run diverged or faul
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import signal
@@ -17,7 +18,7 @@ from typing import Any, Sequence
 from . import __version__
 from .config import ConfigError, load_config
 from .metrics import compute
-from .output import OutputError, check_writable, write_csv
+from .output import CsvSink, OutputError, check_writable
 from .params import SCENARIOS, RunConfig
 from .plant import ModelError
 from .result import ExitStatus, SimResult
@@ -67,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=_seed, metavar="N", help="seed of the measurement noise")
     run.add_argument("--ideal", action="store_true", help="no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit")
     run.add_argument("--csv", type=Path, metavar="PATH", help="write one row per control period")
+    run.add_argument("--model", type=Path, metavar="FILE.xml", help="MJCF of the test bed (default: the packaged models/hover.xml)")
     return parser
 
 
@@ -116,16 +118,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.csv is not None:
         check_writable(args.csv, "--csv")
+    from .plant import DEFAULT_MODEL
     from .simulate import cached_plant, simulate
 
-    cached_plant(config.plant, config.rates)  # a model problem is bad input: report it before running
-    previous = signal.signal(signal.SIGTERM, _raise_terminate)
-    try:
-        result = simulate(config)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    if args.csv is not None:
-        write_csv(result, args.csv)
+    model_path = args.model if args.model is not None else DEFAULT_MODEL
+    plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running
+    with contextlib.ExitStack() as outputs:
+        observers = []
+        if args.csv is not None:
+            observers.append(outputs.enter_context(CsvSink(args.csv)))
+        previous = signal.signal(signal.SIGTERM, _raise_terminate)
+        try:
+            result = simulate(config, plant=plant, on_chunk=observers)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     print(format_summary(result))
     if result.status is ExitStatus.INTERRUPTED:
         return EXIT_INTERRUPTED

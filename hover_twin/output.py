@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import tempfile
 from pathlib import Path
@@ -94,7 +95,9 @@ class CsvSink:
         return self
 
     def __call__(self, chunk: SimResult, k0: int, k1: int) -> None:
-        np.savetxt(self._file, csv_table(chunk), delimiter=",", fmt="%.10g")
+        text = io.StringIO()
+        np.savetxt(text, csv_table(chunk), delimiter=",", fmt="%.10g")
+        self._file.write(text.getvalue())  # one write: whole rows only
         self.rows += chunk.n
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -60,17 +60,18 @@ class Plant:
 
 def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> mujoco.MjSpec:
     path = Path(model_path)
-    if not path.is_file():
-        raise ModelError(f"model file not found: {path}")
+    if path.is_dir() or not path.exists():
+        raise ModelError(f"--model: model file not found: {path}")
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with the parser's message
-        raise ModelError(f"cannot parse model {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"--model: cannot parse {path}: {first}") from None
 
     def need(kind: str, name: str):
         element = getattr(spec, kind)(name)
         if element is None:
-            raise ModelError(f"model {path} has no {kind} named {name!r}")
+            raise ModelError(f"--model: {path} is not the hover test bed: no {kind} named {name!r}")
         return element
 
     spec.option.timestep = rates.physics_dt
@@ -137,7 +138,8 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
     try:
         model = spec.compile()
     except Exception as exc:
-        raise ModelError(f"model {model_path} does not compile: {str(exc).splitlines()[0]}") from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"--model: {model_path} does not compile: {first}") from None
 
     def actuator_id(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)

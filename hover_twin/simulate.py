@@ -14,9 +14,12 @@ of any length needs the same memory.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
+import signal
 import struct
+import threading
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -77,6 +80,27 @@ class RunInputs:
 def run_inputs(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
     """Reference (n, 4) and noise multipliers (n, 4) of a whole run: the rows a run sees."""
     return RunInputs(config).chunk(0, config.n_periods)
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Hold SIGINT and SIGTERM until the block is done, then deliver them to the previous handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in pending[:1]:
+            handler = previous[sig]
+            if callable(handler):
+                handler(sig, None)
+            elif handler == signal.SIG_DFL and sig == signal.SIGTERM:
+                signal.raise_signal(sig)
 
 
 def physics_warnings(data: mujoco.MjData) -> list[str]:
@@ -294,8 +318,9 @@ class ClosedLoop:
             if self.metrics is not None:
                 self.metrics.update(chunk)
                 chunk.summary = self.metrics.result(k, status)
-            for observer in self.observers:
-                observer(chunk, k0, k)
+            with interrupts_deferred():  # every observer gets the whole chunk, or none does
+                for observer in self.observers:
+                    observer(chunk, k0, k)
         return k, status, message
 
     def _run(self) -> tuple[int, ExitStatus, str]:

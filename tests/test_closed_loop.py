@@ -228,3 +228,22 @@ def test_mujoco_warning_is_a_physics_fault_named_after_the_warning(tmp_path, mon
     assert r.n <= 1
     assert any("MuJoCo:" in text for _, text in r.events)
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_an_interrupt_during_an_observer_is_delivered_after_every_observer_had_the_chunk():
+    import os
+    import signal as sig
+
+    got = []
+
+    def first(chunk, k0, k1):
+        got.append(("first", k0))
+        if k1 == 1000:
+            os.kill(os.getpid(), sig.SIGINT)  # arrives while the chunk is being handed on
+
+    def second(chunk, k0, k1):
+        got.append(("second", k0))
+
+    r = simulate(SHORT, on_chunk=[first, second], chunk_periods=250)
+    assert r.status is ExitStatus.INTERRUPTED and r.n == 1000
+    assert got[-2:] == [("first", 750), ("second", 750)]

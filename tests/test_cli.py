@@ -1,0 +1,176 @@
+"""The hover-twin command: defaults, outputs, exit codes, one-line errors, interrupts."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hover_twin.cli import main
+from hover_twin.output import CSV_COLUMNS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args, cwd=None, timeout=120):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "hover_twin", *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
+
+
+def test_default_run_prints_the_summary(capsys):
+    assert main(["run", "--duration", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "scenario" in out and "pitch, 5 s, initial (10, 10, 10) deg" in out
+    assert "completed" in out and "max error angle" in out
+
+
+def test_no_arguments_runs_the_paper_pitch_scenario_for_20_s():
+    proc = run_cli("run")
+    assert proc.returncode == 0, proc.stderr
+    assert "pitch, 20 s, initial (10, 10, 10) deg, seed 0" in proc.stdout
+    assert proc.stderr == ""
+
+
+def test_csv_has_the_documented_columns_and_one_row_per_period(tmp_path):
+    path = tmp_path / "run.csv"
+    assert main(["run", "--duration", "2", "--csv", str(path), "--scenario", "roll-experiment"]) == 0
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0][: len(CSV_COLUMNS)]) == CSV_COLUMNS
+    assert len(rows) - 1 == 1000
+    data = np.array(rows[1:], dtype=float)
+    np.testing.assert_allclose(data[:, 0], np.arange(1000) * 0.002, atol=1e-12)
+    assert data[:, 11:15].min() >= 2.0 - 1e-9  # V >= V_b
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_ideal_flag_and_overrides(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[scenario]\nduration = 30.0\n[sensor]\nseed = 4\n')
+    assert main(["run", "--config", str(cfg), "--duration", "1", "--seed", "7", "--ideal", "--initial-euler", "1", "2", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "1 s, initial (1, 2, 3) deg, seed 7" in out
+
+
+BAD_ARGS = [
+    (["run", "--duration", "-1"], "scenario.duration"),
+    (["run", "--duration", "nan"], "--duration"),
+    (["run", "--duration", "abc"], "--duration"),
+    (["run", "--scenario", "loop"], "--scenario"),
+    (["run", "--initial-euler", "40", "0", "0"], "beyond plant.tilt_limit_deg"),
+    (["run", "--initial-euler", "1", "2"], "--initial-euler"),
+    (["run", "--seed", "-3"], "--seed"),
+    (["run", "--config", "/nonexistent/c.toml"], "no such file"),
+    (["run", "--csv", "/nonexistent/dir/out.csv"], "folder does not exist"),
+    (["run", "--frobnicate"], "unrecognized arguments"),
+    (["fly"], "invalid choice"),
+]
+
+
+@pytest.mark.parametrize("args,words", BAD_ARGS, ids=[" ".join(a) for a, _ in BAD_ARGS])
+def test_bad_input_gives_exit_2_and_one_line(args, words, capsys):
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("hover-twin: error: ") and words in lines[0]
+    assert captured.out == ""
+
+
+def test_bad_config_in_a_subprocess_has_no_traceback(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[plant]\ninertia = [1, 2]\n")
+    out = tmp_path / "out.csv"
+    proc = run_cli("run", "--config", str(cfg), "--csv", str(out))
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert "plant.inertia" in proc.stderr
+    assert not out.exists()
+
+
+def test_bad_input_overwrites_nothing(tmp_path):
+    out = tmp_path / "keep.csv"
+    out.write_text("precious\n")
+    assert main(["run", "--csv", str(out), "--duration", "0"]) == 2
+    assert out.read_text() == "precious\n"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write into read-only folders")
+def test_read_only_output_folder(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        assert main(["run", "--csv", str(folder / "x.csv")]) == 2
+    finally:
+        folder.chmod(0o700)
+
+
+def test_read_only_output_folder_is_detected_for_root_too(tmp_path, monkeypatch, capsys):
+    import hover_twin.output as output
+
+    monkeypatch.setattr(output.os, "access", lambda path, mode: False)
+    assert main(["run", "--csv", str(tmp_path / "x.csv")]) == 2
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_missing_and_corrupt_model_files(tmp_path, capsys):
+    assert main(["run", "--model", str(tmp_path / "none.xml")]) == 2
+    assert "model file not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body name='hover'>")
+    assert main(["run", "--model", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hover-twin: error: ") and "bad.xml" in err and err.count("\n") == 1
+    other = tmp_path / "other.xml"
+    other.write_text("<mujoco><worldbody><body name='x'><freejoint/><geom size='0.1'/></body></worldbody></mujoco>")
+    assert main(["run", "--model", str(other)]) == 2
+    assert "no body named 'hover'" in capsys.readouterr().err
+
+
+def test_diverging_run_exits_3_and_keeps_its_rows(tmp_path):
+    cfg = tmp_path / "unstable.toml"
+    # far too large a gain with no voltage limit: the frame spins up until |omega| > 50 rad/s
+    cfg.write_text("[gains]\nk = [300.0, 300.0, 300.0]\n[actuator]\nmax_voltage = inf\n[plant]\ntilt_limit_deg = inf\n")
+    out = tmp_path / "run.csv"
+    proc = run_cli("run", "--config", str(cfg), "--csv", str(out))
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert "diverged" in proc.stdout and "rad/s exceeds 50 rad/s" in proc.stdout
+    rows = out.read_text().splitlines()
+    assert 1 < len(rows) < 10001
+    assert all(len(r.split(",")) == len(CSV_COLUMNS) for r in rows)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupt_keeps_complete_csv_rows_and_exits_130(tmp_path, sig):
+    out = tmp_path / "long.csv"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hover_twin", "run", "--duration", "3000", "--csv", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    deadline = time.monotonic() + 60
+    part = None
+    while time.monotonic() < deadline:  # wait until the run is writing rows
+        parts = list(tmp_path.glob(".long.csv.*.part"))
+        if parts and parts[0].stat().st_size > 100_000:
+            part = parts[0]
+            break
+        time.sleep(0.1)
+    assert part is not None, "the run did not start writing"
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stdout
+    assert "Traceback" not in stderr
+    lines = out.read_text().splitlines()
+    assert lines[0].split(",")[: len(CSV_COLUMNS)] == list(CSV_COLUMNS)
+    data = np.array([line.split(",") for line in lines[1:]], dtype=float)
+    assert data.shape[0] > 100 and data.shape[1] == len(CSV_COLUMNS)
+    np.testing.assert_allclose(np.diff(data[:, 0]), 0.002, atol=1e-9)  # complete, consecutive rows
+    assert not list(tmp_path.glob("*.part"))
