@@ -95,7 +95,6 @@ wall time have passed (so a live viewer updates a few times a second), and keeps
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import os
 import signal
@@ -106,18 +105,21 @@ import threading
 import time
 import urllib.parse
 import uuid
+from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Iterator
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
 from . import __version__, quat
 from .config import to_toml
 from .params import RunConfig
-from .result import COL_QUAT, COL_QUAT_MEAS, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
+from .result import COL_CONTROLLER, COL_QUAT, COL_QUAT_MEAS, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
 
 APPLICATION_ID = "hover_twin"
 TIMELINE = "sim_time"
@@ -321,15 +323,15 @@ def parameters_markdown(config: RunConfig) -> str:
     return "\n".join(lines)
 
 
-def summary(result: SimResult) -> dict:
-    """Exit status, metrics and versions of a run, flat (for AnyValues)."""
+def summary(result: SimResult, metrics=None, rows: int | None = None) -> dict:
+    """Exit status, metrics (computed from ``result`` unless given) and versions of a run, flat (for AnyValues)."""
     from .metrics import compute
 
     values: dict = {"hover_twin_version": __version__, "rerun_sdk_version": rr.__version__, "mujoco_version": mujoco.__version__}
     values["status"] = result.status.value
     values["message"] = result.message
-    values["rows"] = result.n
-    for key, value in compute(result).as_dict().items():
+    values["rows"] = rows if rows is not None else getattr(result, "first_period", 0) + result.n
+    for key, value in (metrics if metrics is not None else compute(result)).as_dict().items():
         values[key] = list(value) if isinstance(value, tuple) else value
     return values
 
@@ -389,14 +391,137 @@ class _DeferSignals:
         return False
 
 
+@dataclass(frozen=True)
+class Scene:
+    """What the sink needs from the compiled model, and the static content built from it once."""
+
+    frame_path: str
+    frame_pos: np.ndarray  # (3,) float32, the pivot in the world
+    rotors: tuple  # per rotor: (entity path, translation (3,) float32 in the frame, unit hinge axis (3,))
+    static: tuple  # (entity path, archetype) pairs, logged static
+
+
+@lru_cache(maxsize=16)
+def scene(plant, config: RunConfig) -> Scene:
+    """The 3D test bed, series styles and configuration metadata of a (plant, config), built once."""
+    m = plant.model
+    paths = body_paths(m)
+    frame_id = int(m.body(FRAME_BODY).id)
+    frame_path = paths[frame_id]
+    rotor_ids = [int(m.body(f"rotor{i}").id) for i in range(1, 5)]
+    rotors = []
+    for b in rotor_ids:
+        joint = int(m.body_jntadr[b])
+        axis = np.array(m.jnt_axis[joint] if m.body_jntnum[b] > 0 else (0.0, 0.0, 1.0), dtype=float)
+        rotors.append((paths[b], np.asarray(m.body_pos[b], dtype=np.float32), axis / np.linalg.norm(axis)))
+    origins = []  # thrust arrows start at the thrust sites, lifted above the propeller tops
+    for i, b in enumerate(rotor_ids, start=1):
+        site = np.array(m.site_pos[m.site(f"thrust{i}").id], dtype=float)
+        tops = [m.geom_pos[g][2] + m.geom_size[g][2] for g in range(m.ngeom) if m.geom_bodyid[g] == b]
+        site[2] += (max(tops) if tops else 0.0) + 0.005
+        origins.append(site)
+
+    static: list = [(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP)]
+    for g in _visible_geoms(m):
+        b = int(m.geom_bodyid[g])
+        arch = geom_archetype(m, g)
+        if arch is not None:
+            static.append((f"{STAND if b == 0 else paths[b]}/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", arch))
+    for b in range(1, m.nbody):  # bodies without a joint (none in hover.xml): their pose once
+        if m.body_jntnum[b] == 0 and b != frame_id and b not in rotor_ids:
+            static.append((paths[b], rr.Transform3D(translation=m.body_pos[b], quaternion=rr.Quaternion(xyzw=quat.to_xyzw(m.body_quat[b])))))
+    static.append((frame_path, rr.TransformAxes3D(0.12)))
+    static.append((DESIRED, rr.TransformAxes3D(0.3)))
+    for g in _visible_geoms(m):
+        if m.geom_bodyid[g] == frame_id and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            static.append((f"{DESIRED}/ghost/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", geom_archetype(m, g, rgba=GHOST_RGBA)))
+    static.append(
+        (
+            f"{frame_path}/thrust",
+            rr.Arrows3D(vectors=np.zeros((4, 3)), origins=np.array(origins), colors=[(235, 180, 0)] * 4, radii=0.006, labels=["F1", "F2", "F3", "F4"], show_labels=False),
+        )
+    )
+
+    def style(entity: str, names, colors, widths=None):
+        static.append((entity, rr.SeriesLines(names=list(names), colors=list(colors), widths=widths)))
+
+    for axis in AXES:
+        style(ATTITUDE[axis], ATTITUDE_SERIES, [_BLUE, _ORANGE, _GREY], [2.0, 2.0, 1.0])
+    style(ERROR_ANGLE, ["error angle"], [_RED])
+    style(ERROR_EV, ["e_v1", "e_v2", "e_v3"], _TRIPLE)
+    style(VOLTAGE, [f"V{i}" for i in range(1, 5)], _QUAD)
+    refs = ["bias V_b"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
+    style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
+    style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], _QUAD)
+    for prefix, entity in CONTROLLER.items():
+        label = "e_f" if prefix == "ef" else prefix
+        style(entity, [f"{label}{i}" for i in (1, 2, 3)], _TRIPLE)
+
+    static.append((META_CONFIG, rr.TextDocument(to_toml(config), media_type=rr.MediaType.TEXT)))
+    static.append((META_PARAMETERS, rr.TextDocument(parameters_markdown(config), media_type=rr.MediaType.MARKDOWN)))
+    static.append((META_PARAMETERS, rr.AnyValues(**parameters(config))))
+    static.append((META_SUMMARY, rr.TextDocument(f"# hover_twin {__version__}\n\nrun in progress", media_type=rr.MediaType.MARKDOWN)))
+    return Scene(frame_path, np.asarray(m.body_pos[frame_id], dtype=np.float32), tuple(rotors), tuple(static))
+
+
+class _Arrow:
+    """A ready pyarrow array as a ComponentBatchLike (the protocol ``rr.ComponentColumn`` wraps)."""
+
+    __slots__ = ("array",)
+
+    def __init__(self, array: pa.Array):
+        self.array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+@lru_cache(maxsize=None)
+def _descriptor(component: str) -> rr.ComponentDescriptor:
+    """The full descriptor (archetype, component type) of e.g. ``"Transform3D:quaternion"``."""
+    samples = {
+        "Transform3D": lambda: rr.Transform3D.columns(translation=[[0.0, 0.0, 0.0]], quaternion=[[0.0, 0.0, 0.0, 1.0]]),
+        "Arrows3D": lambda: rr.Arrows3D.columns(vectors=[[0.0, 0.0, 1.0]]),
+        "Scalars": lambda: rr.Scalars.columns(scalars=[0.0]),
+    }
+    for column in samples[component.split(":")[0]]():
+        if column.component_descriptor().component == component:
+            return column.component_descriptor()
+    raise KeyError(component)
+
+
+_F32 = pa.field("item", pa.float32(), nullable=False)
+
+
+def _vector_column(component: str, values: np.ndarray, per_row: int = 1) -> rr.ComponentColumn:
+    """(n * per_row, d) float vectors as a column of n rows of ``per_row`` fixed-size float32 lists.
+
+    The same arrow layout as ``rr.Transform3D.columns`` etc. build, at a third of the cost.
+    """
+    d = values.shape[-1]
+    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
+    rows = len(flat) // (d * per_row)
+    batch = pa.FixedSizeListArray.from_arrays(flat, type=pa.list_(_F32, d))
+    return rr.ComponentColumn(_descriptor(component), _Arrow(batch), offsets=np.arange(0, rows * per_row + 1, per_row, dtype=np.int32))
+
+
+def _scalar_column(values: np.ndarray) -> rr.ComponentColumn:
+    """(n,) or (n, k) float64 as n rows of k scalars (``rr.Scalars.columns`` layout)."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    n = values.shape[0]
+    k = values.size // n if n else 1
+    return rr.ComponentColumn(_descriptor("Scalars:scalars"), _Arrow(pa.array(values.reshape(-1))), offsets=np.arange(0, n * k + 1, k, dtype=np.int32))
+
+
 class RecordingSink:
     """Sends a run to a recording stream column-wise, as a chunk observer of ``simulate``.
 
     ``sink(result, k0, k1)`` is called by ``simulate(..., on_chunk=sink)`` after each chunk with the
-    rows [0, k1) so far; the sink sends the rows [sent, k1) that are new since its last send as one
-    ``send_columns`` per entity once ``batch_s`` of simulated time are pending or ``latency_s`` of
+    rows [0, k1) so far; the sink sends the rows [sent, k1) that are new since its last send, one
+    ``send_columns`` per entity, once ``batch_s`` of simulated time are pending or ``latency_s`` of
     wall time have passed (``batch_s=0``: every chunk at once). ``finish(result)`` sends the rest,
     the events and the summary. Static content (model, styles, configuration) is sent on creation.
+    The sink holds no rows: memory stays bounded whatever the duration.
     """
 
     def __init__(
@@ -415,153 +540,119 @@ class RecordingSink:
             plant = cached_plant(config.plant, config.rates)
         self.rec = rec
         self.config = config
-        self.model = plant.model
+        self.scene = scene(plant, config)
         self.dt = config.rates.control_dt
         self.batch_rows = max(1, int(round(batch_s / self.dt))) if batch_s > 0 else 1
         self.latency_s = latency_s
-        self.sent = 0  # rows [0, sent) are out
+        self.max_rows = max(self.batch_rows, int(round(DEFAULT_BATCH_S / self.dt)))  # rows per send_columns at most
+        self.sent = 0  # run rows [0, sent) are out
+        self.buffered_to = 0  # rows [sent, buffered_to) are in ``pending``
+        self.pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (first row, raw rows, quat_des rows)
+        self.signals: tuple[str, ...] | None = None
+        self.signal_cols: dict = {}
+        self.metrics = _accumulator(config)  # the summary metrics, from the rows as they are sent
         self.events_sent = 0
         self.finished = False
-        self.last_send = time.perf_counter()
-        p = config.plant
+        p, a = config.plant, config.actuator
         self.thrust_per_V2 = p.thrust_coef * p.voltage_const**2  # F = b (Kv V)^2
-        self._prepare_model()
+        self.refs = np.array([a.bias_voltage] + ([a.max_voltage] if math.isfinite(a.max_voltage) else []))
         if send_blueprint:
             rec.send_blueprint(blueprint(), make_active=False, make_default=True)
-        self._log_static()
-
-    # -- static -----------------------------------------------------------------------------
-
-    def _prepare_model(self) -> None:
-        m = self.model
-        self.paths = body_paths(m)
-        self.frame_id = int(m.body(FRAME_BODY).id)
-        self.frame_path = self.paths[self.frame_id]
-        self.frame_pos = np.asarray(m.body_pos[self.frame_id], dtype=np.float32)
-        self.rotors = []  # (entity path, translation in the frame, unit hinge axis in the rotor body)
-        for i in range(1, 5):
-            b = int(m.body(f"rotor{i}").id)
-            joint = int(m.body_jntadr[b])
-            axis = np.array(m.jnt_axis[joint] if joint >= 0 else (0.0, 0.0, 1.0))
-            self.rotors.append((self.paths[b], np.asarray(m.body_pos[b], dtype=np.float32), axis / np.linalg.norm(axis)))
-        # arrow origins: thrust sites, lifted above the propeller tops
-        origins = []
-        for i in range(1, 5):
-            site = np.array(m.site_pos[m.site(f"thrust{i}").id])
-            b = int(m.body(f"rotor{i}").id)
-            tops = [m.geom_pos[g][2] + m.geom_size[g][2] for g in range(m.ngeom) if m.geom_bodyid[g] == b]
-            site[2] += (max(tops) if tops else 0.0) + 0.005
-            origins.append(site)
-        self.arrow_origins = np.array(origins, dtype=np.float32)
-
-    def _log_static(self) -> None:
-        rec, m, config = self.rec, self.model, self.config
-        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for g in _visible_geoms(m):
-            b = int(m.geom_bodyid[g])
-            parent = STAND if b == 0 else self.paths[b]
-            name = rr.escape_entity_path_part(m.geom(g).name or f"geom{g}")
-            arch = geom_archetype(m, g)
-            if arch is not None:
-                rec.log(f"{parent}/{name}", arch, static=True)
-        for b in range(1, m.nbody):  # fixed bodies (no joint): their pose once
-            if m.body_jntnum[b] == 0 and not any(b == int(m.body(f"rotor{i}").id) for i in range(1, 5)):
-                rec.log(self.paths[b], rr.Transform3D(translation=m.body_pos[b], quaternion=rr.Quaternion(xyzw=quat.to_xyzw(m.body_quat[b]))), static=True)
-        rec.log(self.frame_path, rr.TransformAxes3D(0.12), static=True)
-        rec.log(DESIRED, rr.TransformAxes3D(0.3), static=True)
-        for g in _visible_geoms(m):
-            if m.geom_bodyid[g] == self.frame_id and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                arch = geom_archetype(m, g, rgba=GHOST_RGBA)
-                rec.log(f"{DESIRED}/ghost/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", arch, static=True)
-        rec.log(
-            f"{self.frame_path}/thrust",
-            rr.Arrows3D(vectors=np.zeros((4, 3)), origins=self.arrow_origins, colors=[(250, 200, 20)] * 4, radii=0.006, labels=["F1", "F2", "F3", "F4"], show_labels=False),
-            static=True,
-        )
-
-        def style(entity: str, names, colors, widths=None):
-            rec.log(entity, rr.SeriesLines(names=list(names), colors=list(colors), widths=widths), static=True)
-
-        for axis in AXES:
-            style(ATTITUDE[axis], ATTITUDE_SERIES, [_BLUE, _ORANGE, _GREY], [2.0, 2.0, 1.0])
-        style(ERROR_ANGLE, ["error angle"], [_RED])
-        style(ERROR_EV, ["e_v1", "e_v2", "e_v3"], _TRIPLE)
-        style(VOLTAGE, [f"V{i}" for i in range(1, 5)], _QUAD)
-        refs = ["bias V_b"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
-        style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
-        style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], _QUAD)
-        names = {"u": "u", "p": "p", "eta": "eta", "ef": "e_f"}
-        for prefix, entity in CONTROLLER.items():
-            style(entity, [f"{names[prefix]}{i}" for i in (1, 2, 3)], _TRIPLE)
-
-        rec.log(META_CONFIG, rr.TextDocument(to_toml(config), media_type=rr.MediaType.TEXT), static=True)
-        rec.log(META_PARAMETERS, rr.TextDocument(parameters_markdown(config), media_type=rr.MediaType.MARKDOWN), static=True)
-        rec.log(META_PARAMETERS, rr.AnyValues(**parameters(config)), static=True)
-        rec.log(META_SUMMARY, rr.TextDocument(f"# hover_twin {__version__}\n\nrun in progress", media_type=rr.MediaType.MARKDOWN), static=True)
-
-    # -- temporal ---------------------------------------------------------------------------
-
-    def __call__(self, result: SimResult, k0: int, k1: int) -> None:
-        pending = k1 - self.sent
-        if pending >= self.batch_rows or (pending > 0 and time.perf_counter() - self.last_send >= self.latency_s):
-            self.send(result, k1)
-
-    def send(self, result: SimResult, k1: int | None = None) -> None:
-        """Send rows [sent, k1) (default: all rows of ``result``) and the new events."""
-        k1 = result.n if k1 is None else min(k1, result.n)
-        with _DeferSignals():
-            if k1 > self.sent:
-                self._send_rows(result, self.sent, k1)
-                self.sent = k1
-            self._send_events(result)
+        for entity, archetype in self.scene.static:
+            rec.log(entity, archetype, static=True, strict=True)
         self.last_send = time.perf_counter()
 
-    def _columns(self, entity: str, index, scalars: np.ndarray) -> None:
-        self.rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=scalars), strict=True)
+    # -- rows -------------------------------------------------------------------------------
+    # The observer contract of simulate: each call gets a result holding (at least) the run's rows
+    # k0..k1-1, row k at raw[k - first_period]. Rows not yet due are copied into ``pending``.
 
-    def _send_rows(self, result: SimResult, a: int, b: int) -> None:
-        rec, raw, dt = self.rec, result.raw, self.dt
-        n = b - a
-        index = rr.TimeColumn(TIMELINE, duration=np.arange(a, b) * dt)
-        q = raw[a:b, COL_QUAT]
-        q_des = result.quat_des_wxyz[a:b]
-        volts = raw[a:b, COL_VOLTAGE]
+    def __call__(self, chunk: SimResult, k0: int, k1: int) -> None:
+        self._take(chunk, k0, k1)
+        due = self.buffered_to - self.sent >= self.batch_rows or time.perf_counter() - self.last_send >= self.latency_s
+        if due:
+            self.flush(chunk)
+        elif self.pending:  # the run may reuse its table for the next chunk: keep a copy
+            k, raw, q_des = self.pending[-1]
+            if raw.base is not None or q_des.base is not None:
+                self.pending[-1] = (k, raw.copy(), q_des.copy())
 
-        # 3D
-        pivot = np.broadcast_to(self.frame_pos, (n, 3))
-        rec.send_columns(self.frame_path, indexes=[index], columns=rr.Transform3D.columns(translation=pivot, quaternion=quat.to_xyzw(q)), strict=True)
-        rec.send_columns(DESIRED, indexes=[index], columns=rr.Transform3D.columns(translation=pivot, quaternion=quat.to_xyzw(q_des)), strict=True)
-        half = 0.5 * SPIN_DISPLAY_SCALE * raw[a:b, COL_ROTOR_ANGLE]
+    def _take(self, result: SimResult, k0: int, k1: int) -> None:
+        first = getattr(result, "first_period", 0)
+        k0 = max(k0, first, self.buffered_to)
+        k1 = min(k1, first + result.n)
+        if k1 <= k0:
+            return
+        if k0 > self.buffered_to:  # rows the sink never saw (cannot happen with simulate): skip them
+            self.flush(None)
+            self.sent = self.buffered_to = k0
+        if self.signals is None:
+            self.signals = tuple(result.controller_signals)
+            self.signal_cols = {prefix: _signal_columns(self.signals, prefix) for prefix in CONTROLLER}
+        self.pending.append((k0, result.raw[k0 - first : k1 - first], result.quat_des_wxyz[k0 - first : k1 - first]))
+        self.buffered_to = k1
+
+    def flush(self, current: SimResult | None = None) -> None:
+        """Send every pending row and the new events now (in batches of at most ``max_rows``)."""
+        with _DeferSignals():
+            if self.pending:
+                # a single piece due at once goes straight from the run's table, without a copy
+                if len(self.pending) == 1:
+                    k0, raw, q_des = self.pending[0]
+                else:
+                    k0 = self.pending[0][0]
+                    raw = np.concatenate([piece[1] for piece in self.pending])
+                    q_des = np.concatenate([piece[2] for piece in self.pending])
+                for i in range(0, raw.shape[0], self.max_rows):
+                    self._send_rows(k0 + i, raw[i : i + self.max_rows], q_des[i : i + self.max_rows])
+                    self.sent = k0 + min(i + self.max_rows, raw.shape[0])
+                self.pending = []
+            if current is not None:
+                self._send_events(current)
+        self.last_send = time.perf_counter()
+
+    def _send_rows(self, a: int, raw: np.ndarray, q_des: np.ndarray) -> None:
+        send, sc, n = self.rec.send_columns, self.scene, raw.shape[0]
+        index = [rr.TimeColumn(TIMELINE, duration=np.arange(a, a + n) * self.dt)]
+        q = raw[:, COL_QUAT]
+        volts = raw[:, COL_VOLTAGE]
+
+        # 3D: poses (translation per row too: a Transform3D row replaces the whole transform)
+        pivot = _vector_column("Transform3D:translation", np.broadcast_to(sc.frame_pos, (n, 3)))
+        send(sc.frame_path, index, [pivot, _vector_column("Transform3D:quaternion", quat.to_xyzw(q))], strict=True)
+        send(DESIRED, index, [pivot, _vector_column("Transform3D:quaternion", quat.to_xyzw(q_des))], strict=True)
+        half = (0.5 * SPIN_DISPLAY_SCALE) * raw[:, COL_ROTOR_ANGLE]
         sin_half, cos_half = np.sin(half), np.cos(half)
-        for i, (path, pos, axis) in enumerate(self.rotors):
-            xyzw = np.empty((n, 4))
+        xyzw = np.empty((n, 4), dtype=np.float32)
+        for i, (path, pos, axis) in enumerate(sc.rotors):
             xyzw[:, :3] = sin_half[:, i : i + 1] * axis
             xyzw[:, 3] = cos_half[:, i]
-            rec.send_columns(path, indexes=[index], columns=rr.Transform3D.columns(translation=np.broadcast_to(pos, (n, 3)), quaternion=xyzw), strict=True)
+            translation = _vector_column("Transform3D:translation", np.broadcast_to(pos, (n, 3)))
+            send(path, index, [translation, _vector_column("Transform3D:quaternion", xyzw)], strict=True)
         vectors = np.zeros((n, 4, 3), dtype=np.float32)
         vectors[:, :, 2] = (THRUST_ARROW_M_PER_N * self.thrust_per_V2) * volts * volts
-        rec.send_columns(
-            f"{self.frame_path}/thrust", indexes=[index], columns=rr.Arrows3D.columns(vectors=vectors.reshape(-1, 3)).partition(np.full(n, 4)), strict=True
-        )
+        send(f"{sc.frame_path}/thrust", index, [_vector_column("Arrows3D:vectors", vectors.reshape(-1, 3), per_row=4)], strict=True)
 
-        # time series
-        euler = np.degrees(quat.to_euler_array(q))
-        euler_des = np.degrees(quat.to_euler_array(q_des))
-        euler_meas = np.degrees(quat.to_euler_array(raw[a:b, COL_QUAT_MEAS]))
+        # time series, derived through a SimResult of the batch: the same formulas as the result's,
+        # and the metrics accumulator reuses them
+        batch = SimResult(config=self.config, raw=raw, controller_signals=self.signals, quat_des_wxyz=q_des, first_period=a)
+        euler, euler_des, euler_meas = batch.euler_deg, batch.euler_des_deg, batch.euler_meas_deg
         for i, axis in enumerate(AXES):
-            self._columns(ATTITUDE[axis], index, np.column_stack([euler[:, i], euler_des[:, i], euler_meas[:, i]]))
-        err = quat.error_array(q, q_des)
-        self._columns(ERROR_ANGLE, index, quat.angle_deg_array(err))
-        self._columns(ERROR_EV, index, err[:, 1:])
-        self._columns(VOLTAGE, index, volts)
-        self._columns(ROTOR_SPEED, index, raw[a:b, COL_ROTOR_SPEED])
+            send(ATTITUDE[axis], index, [_scalar_column(np.column_stack([euler[:, i], euler_des[:, i], euler_meas[:, i]]))], strict=True)
+        send(ERROR_ANGLE, index, [_scalar_column(batch.error_angle_deg)], strict=True)
+        send(ERROR_EV, index, [_scalar_column(batch.e_v)], strict=True)
+        send(VOLTAGE, index, [_scalar_column(volts)], strict=True)
+        send(ROTOR_SPEED, index, [_scalar_column(raw[:, COL_ROTOR_SPEED])], strict=True)
         for prefix, entity in CONTROLLER.items():
-            cols = _signal_columns(result, prefix)
+            cols = self.signal_cols.get(prefix)
             if cols is not None:
-                self._columns(entity, index, raw[a:b, cols])
-        refs = [self.config.actuator.bias_voltage] + ([self.config.actuator.max_voltage] if math.isfinite(self.config.actuator.max_voltage) else [])
-        ends = sorted({a, b - 1})
-        self._columns(VOLTAGE_REF, rr.TimeColumn(TIMELINE, duration=np.array(ends) * dt), np.tile(refs, (len(ends), 1)))
+                send(entity, index, [_scalar_column(raw[:, cols])], strict=True)
+        ends = np.array(sorted({a, a + n - 1}))
+        send(VOLTAGE_REF, [rr.TimeColumn(TIMELINE, duration=ends * self.dt)], [_scalar_column(np.tile(self.refs, (len(ends), 1)))], strict=True)
+        if self.metrics is not None:
+            if self.metrics.rows == a:
+                self.metrics.update(batch)
+            else:  # a gap: the run's own rows will have to do
+                self.metrics = None
 
     def _send_events(self, result: SimResult) -> None:
         new = result.events[self.events_sent :]
@@ -578,25 +669,36 @@ class RecordingSink:
         self.events_sent = len(result.events)
 
     def finish(self, result: SimResult) -> None:
-        """Send what is left, the exit status (as an event) and the summary metrics (static). Once."""
+        """Send the rest (rows of ``result`` not seen yet too), the exit status and the summary. Once."""
         if self.finished:
             return
-        self.send(result)
+        self._take(result, 0, getattr(result, "first_period", 0) + result.n)
+        self.flush(result)
         with _DeferSignals():
-            t_end = result.n * self.dt
+            t_end = self.sent * self.dt
             if not any(text.startswith(f"{result.status.value}:") for _, text in result.events):
                 text = f"exit status: {result.status.value}" + (f" ({result.message})" if result.message else "") + f" after {t_end:g} s"
-                self.rec.log(EVENTS, rr.TextLog(text, level=_status_level(result.status)), static=False) if False else None
                 self.rec.send_columns(
                     EVENTS,
                     indexes=[rr.TimeColumn(TIMELINE, duration=[t_end])],
                     columns=rr.TextLog.columns(text=[text], level=[_status_level(result.status)]),
                     strict=True,
                 )
-            values = summary(result)
-            self.rec.log(META_SUMMARY, rr.TextDocument(summary_markdown(result, values), media_type=rr.MediaType.MARKDOWN), static=True)
-            self.rec.log(META_SUMMARY, rr.AnyValues(**values), static=True)
+            metrics = getattr(result, "summary", None)  # a streamed run's running summary
+            if metrics is None and self.metrics is not None and self.metrics.rows == self.sent:
+                metrics = self.metrics.result()  # else computed from the result's rows
+            values = summary(result, metrics, rows=self.sent)
+            self.rec.log(META_SUMMARY, rr.TextDocument(summary_markdown(result, values), media_type=rr.MediaType.MARKDOWN), static=True, strict=True)
+            self.rec.log(META_SUMMARY, rr.AnyValues(**values), static=True, strict=True)
         self.finished = True
+
+
+def _accumulator(config: RunConfig):
+    try:
+        from .metrics import MetricsAccumulator
+    except ImportError:  # an older metrics module: the summary is computed from the result's rows
+        return None
+    return MetricsAccumulator(config)
 
 
 def _status_level(status: ExitStatus) -> str:
@@ -607,13 +709,12 @@ def _status_level(status: ExitStatus) -> str:
     return rr.TextLogLevel.ERROR
 
 
-def _signal_columns(result: SimResult, prefix: str) -> list[int] | None:
-    from .result import COL_CONTROLLER
-
+def _signal_columns(signals: tuple[str, ...], prefix: str) -> list[int] | None:
+    """Raw-table columns of the controller signals prefix1..prefix3, or None if the controller lacks them."""
     names = [f"{prefix}{i}" for i in (1, 2, 3)]
-    if not all(name in result.controller_signals for name in names):
+    if not all(name in signals for name in names):
         return None
-    return [COL_CONTROLLER + result.controller_signals.index(name) for name in names]
+    return [COL_CONTROLLER + signals.index(name) for name in names]
 
 
 def log_result(rec: rr.RecordingStream, result: SimResult, *, plant=None, send_blueprint: bool = True) -> RecordingSink:
@@ -687,7 +788,7 @@ def open_recording(
             except Exception as exc:
                 raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else exc}") from None
             sinks.append(rr.GrpcSink(DEFAULT_GRPC_URL))
-        if connect is not None and connect != DEFAULT_GRPC_URL or (connect == DEFAULT_GRPC_URL and not spawn):
+        if connect is not None and not (spawn and connect == DEFAULT_GRPC_URL):  # no duplicate sinks
             sinks.append(rr.GrpcSink(connect))
         rec.set_sinks(*sinks, default_blueprint=blueprint())
         stack.callback(rec.disconnect)  # runs before the rename: the footer is in the file
@@ -729,9 +830,11 @@ def measure_recording_overhead(config: RunConfig | None = None, *, repeats: int 
     plain, recorded = [], []
     size = 0
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        path = Path(tmp) / "run.rrd"
-        record_run(config, rrd=path)  # warm up rerun
-        for _ in range(repeats):
+        record_run(config, rrd=Path(tmp) / "warmup.rrd")  # warm up rerun
+        for i in range(repeats):
+            # a new file each time: renaming onto an existing file makes ext4 write it out at once
+            # (auto_da_alloc), a cost of overwriting, not of recording
+            path = Path(tmp) / f"run{i}.rrd"
             start = time.perf_counter()
             simulate(config)
             plain.append(time.perf_counter() - start)

@@ -218,41 +218,6 @@ class ClosedLoop:
             self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
         return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start)
 
-    def period_fn(self):
-        """The fused kernel for the paper's controller, the modular composition for any other."""
-        config, ctl = self.config, self.controller
-        with_spin = bool(self.plant.spin_actuators)
-        if type(ctl) is QuaternionFilterController and self.fused:
-            return fused_period(config.sensor, ctl, config.actuator, with_spin)
-        ctl.reset()
-        return modular_period(GimbalSensor(config.sensor), ctl, VoltageMap(config.actuator), with_spin)
-
-    def run(self) -> SimResult:
-        start = time.perf_counter()
-        # The loop allocates only acyclic floats, tuples and lists; the cyclic collector would
-        # still scan the buffered rows over and over (about 18 % of the run time). Restored after.
-        gc_was_enabled = gc.isenabled()
-        gc.disable()
-        # MuJoCo's own warning handler prints and appends to MUJOCO_LOG.TXT in the working folder;
-        # during a run its messages become the run's events instead (the handler is restored after)
-        previous_handler = mujoco.get_mju_user_warning()
-        mujoco.set_mju_user_warning(self._mujoco_warning)
-        try:
-            rows, status, message = self._run()
-        except KeyboardInterrupt:
-            # keep the rows of the chunk in flight that were complete before the interrupt
-            rows = self.rows_flushed
-            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
-            if self.in_flight:  # complete rows of the chunk that was running: keep and hand them on
-                rows, status, message = self._flush(rows, self.in_flight, status, message)
-        finally:
-            mujoco.set_mju_user_warning(previous_handler)
-            if gc_was_enabled:
-                gc.enable()
-        if message:
-            self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
-        return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start)
-
     def _warning_text(self) -> str:
         counts = ", ".join(physics_warnings(self.data)) or "no warning counted"
         return f"{self.mujoco_messages[0]} ({counts})" if self.mujoco_messages else counts
