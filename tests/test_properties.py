@@ -64,7 +64,8 @@ def test_yaw_wrap_keeps_the_attitude(yaw_deg, roll):
 def test_voltage_map_reproduces_u_and_respects_the_bias(u1, u2, u3, vb):
     v = voltages(u1, u2, u3, vb, math.inf)
     assert v[4] == 0
-    assert min(v[:4]) >= vb * (1 - 1e-12) - 1e-9
+    scale = 1 + max(abs(u1), abs(u2), abs(u3), vb * vb)
+    assert min(v[:4]) ** 2 >= vb * vb - 1e-12 * scale  # V_i >= V_b up to the rounding of V^2
     assert np.allclose(virtual_input(np.array(v[:4])), (u1, u2, u3), atol=1e-9 * (1 + max(abs(u1), abs(u2), abs(u3), vb * vb)))
 
 

@@ -1,0 +1,239 @@
+"""The paper's sufficient gain condition (43) and Assumption 2 (22), analysed and tested.
+
+Analysis (paper section 5):
+- Lambda = B B_hat^-1 (eq. 33), diagonal.
+- Eq. (43): lambda_min(Lambda^-1 k) lambda_min(alpha) / (lambda_max(k) + lambda_max(alpha)) > epsilon / 4,
+  so the gains admit any epsilon < 4 x left side; Assumption 2 asks epsilon < 1 as well.
+- Assumption 2, ||Delta(e)||_inf <= epsilon with Delta(e) = e_v^x + (e_s - 1) I (eqs. 15, 21): for an
+  error of angle theta about the unit axis n, e_s = cos(theta/2), e_v = sin(theta/2) n, and the induced
+  infinity norm (largest absolute row sum) is (1 - cos(theta/2)) + sin(theta/2) max_i (|n_j| + |n_k|).
+  The row factor lies between 1 (n along a body axis) and sqrt(2) (n between two axes), which gives
+  the region of attitude errors where the assumption holds for every axis and for a single-axis error.
+
+Empirical: the same closed loop with the true B scaled by a factor s (b and d times s, so
+Lambda times s), on the paper's family of initial conditions; :func:`scale_sweep` finds the
+smallest and largest s for which every run still converges (:func:`hover_twin.sweep.converged`:
+completed, error angle below 5 deg over the last quarter of the run).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+
+from . import quat
+from .params import RunConfig
+
+
+
+@dataclass(frozen=True)
+class GainAnalysis:
+    lam: tuple[float, float, float]  # diagonal of Lambda
+    lam_inv_k: tuple[float, float, float]  # eigenvalues of Lambda^-1 k
+    lambda_min_lam_inv_k: float
+    lambda_min_alpha: float
+    lambda_max_k: float
+    lambda_max_alpha: float
+    lhs: float  # left side of (43)
+    epsilon_max: float  # largest epsilon (43) admits (exclusive): 4 lhs
+    epsilon_admitted: float  # min(4 lhs, 1): Assumption 2 needs epsilon < 1 too
+    region_any_axis_deg: float  # Assumption 2 holds for every error angle below this, whatever the axis
+    region_single_axis_deg: float  # ... for errors about one body axis
+    epsilon_needed: float  # ||Delta(e)||_inf of the worst initial error of the paper's family
+    epsilon_needed_from: str
+    holds: bool  # (43) holds with epsilon_needed (and epsilon_needed < 1)
+
+
+def delta_norm(e_wxyz: Sequence[float]) -> float:
+    """||Delta(e)||_inf of eq. (21) for an error quaternion [e_s, e_v]."""
+    es, e1, e2, e3 = (float(v) for v in e_wxyz)
+    d = abs(es - 1.0)
+    return max(d + abs(e3) + abs(e2), d + abs(e3) + abs(e1), d + abs(e2) + abs(e1))
+
+
+def delta_norm_of_angle(theta_rad: float, row_factor: float) -> float:
+    return (1.0 - math.cos(theta_rad / 2)) + math.sin(theta_rad / 2) * row_factor
+
+
+def region_deg(epsilon: float, row_factor: float) -> float:
+    """Largest error angle theta with (1 - cos(theta/2)) + row_factor sin(theta/2) <= epsilon (monotone on [0, pi])."""
+    if epsilon <= 0:
+        return 0.0
+    if delta_norm_of_angle(math.pi, row_factor) <= epsilon:
+        return 180.0
+    lo, hi = 0.0, math.pi
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if delta_norm_of_angle(mid, row_factor) <= epsilon:
+            lo = mid
+        else:
+            hi = mid
+    return math.degrees(lo)
+
+
+def analyse(config: RunConfig, worst_initial_deg: tuple[float, float, float] = (25.0, 25.0, 25.0)) -> GainAnalysis:
+    lam = config.input_gain_mismatch
+    k, alpha = config.gains.k, config.gains.alpha
+    lam_inv_k = tuple(ki / li for ki, li in zip(k, lam))
+    lhs = min(lam_inv_k) * min(alpha) / (max(k) + max(alpha))
+    eps_max = 4.0 * lhs
+    eps_adm = min(eps_max, 1.0)
+    # the worst initial error of the paper's family: q(0) from the initial angles, q_d(0) = identity
+    # (both references of the simulation study start at 0)
+    q0 = quat.from_euler(*(math.radians(a) for a in worst_initial_deg))
+    needed = delta_norm(q0)
+    return GainAnalysis(
+        lam=tuple(lam),  # type: ignore[arg-type]
+        lam_inv_k=lam_inv_k,  # type: ignore[arg-type]
+        lambda_min_lam_inv_k=min(lam_inv_k),
+        lambda_min_alpha=min(alpha),
+        lambda_max_k=max(k),
+        lambda_max_alpha=max(alpha),
+        lhs=lhs,
+        epsilon_max=eps_max,
+        epsilon_admitted=eps_adm,
+        region_any_axis_deg=region_deg(eps_adm, math.sqrt(2.0)),
+        region_single_axis_deg=region_deg(eps_adm, 1.0),
+        epsilon_needed=needed,
+        epsilon_needed_from=f"initial ({', '.join(f'{a:g}' for a in worst_initial_deg)}) deg, q_d(0) = identity",
+        holds=needed < 1.0 and lhs > needed / 4.0,
+    )
+
+
+def format_analysis(a: GainAnalysis) -> str:
+    f3 = lambda v: ", ".join(f"{x:.5g}" for x in v)  # noqa: E731
+    strict = " (strictly less)" if a.epsilon_max < 1 else " (Assumption 2's own limit; (43) alone allows {:.3g})".format(a.epsilon_max)
+    rows = [
+        ("Lambda = B B_hat^-1 (diagonal)", f3(a.lam)),
+        ("eigenvalues of Lambda^-1 k", f3(a.lam_inv_k)),
+        ("lambda_min(Lambda^-1 k)", f"{a.lambda_min_lam_inv_k:.5g}"),
+        ("lambda_min(alpha)", f"{a.lambda_min_alpha:.5g}"),
+        ("lambda_max(k) + lambda_max(alpha)", f"{a.lambda_max_k:.5g} + {a.lambda_max_alpha:.5g} = {a.lambda_max_k + a.lambda_max_alpha:.5g}"),
+        ("left side of (43)", f"{a.lhs:.5g}"),
+        ("largest epsilon admitted", f"{a.epsilon_admitted:.5g}{strict}"),
+        ("Assumption 2 region, any error axis", f"error angle < {a.region_any_axis_deg:.2f} deg"),
+        ("Assumption 2 region, one body axis", f"error angle < {a.region_single_axis_deg:.2f} deg"),
+        ("epsilon needed by the paper's family", f"{a.epsilon_needed:.5g} ({a.epsilon_needed_from})"),
+        ("(43) holds for that epsilon", "yes" if a.holds else "no"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+# ---------------------------------------------------------------------------------------------- empirical
+
+
+def scaled(config: RunConfig, factor: float) -> RunConfig:
+    """The plant with B times ``factor`` (b and d scaled; l and Kv kept)."""
+    p = config.plant
+    return dataclasses.replace(config, plant=dataclasses.replace(p, thrust_coef=p.thrust_coef * factor, drag_coef=p.drag_coef * factor))
+
+
+@dataclass
+class ScaleSweep:
+    factors: list[float]
+    converged: list[bool]
+    worst_error_deg: list[float]  # max of the last-quarter error angle over the family (nan if a run faulted)
+    smallest: float  # smallest factor tried with every run converged (nan if none)
+    largest: float
+    bracket_low: float  # largest factor below `smallest` tried that failed (nan if none)
+    bracket_high: float
+    runs: int
+
+
+def _family(config: RunConfig, ics: str, angles: Sequence[float], scenarios: Sequence[str]):
+    from .sweep import SweepSettings, plan
+
+    return [s.config for s in plan(config, SweepSettings(), ics=ics, angles=angles, scenarios=scenarios)]
+
+
+def scale_sweep(
+    config: RunConfig,
+    *,
+    ics: str = "diagonal",
+    angles: Sequence[float] = (5.0, 10.0, 15.0, 20.0, 25.0),
+    scenarios: Sequence[str] = ("pitch", "roll"),
+    coarse: Sequence[float] = tuple(2.0**e for e in range(-6, 7)),
+    refine: int = 3,
+    workers: int = 0,
+) -> ScaleSweep:
+    """Converged or not for each factor on a coarse log grid, then ``refine`` bisections (in log)
+    of the bracket at each end of the converging range."""
+    from .sweep import RunSpec, execute
+
+    family = _family(config, ics, angles, scenarios)
+    results: dict[float, tuple[bool, float]] = {}
+    runs = 0
+
+    def evaluate(factors: Sequence[float]) -> None:
+        nonlocal runs
+        factors = [f for f in factors if f not in results]
+        if not factors:
+            return
+        specs = []
+        for f in factors:
+            for c in family:
+                specs.append(RunSpec(len(specs), c.scenario.name, c.scenario.initial_euler_deg, 0, 0, scaled(c, f)))
+        rows = execute(specs, "scale", workers=workers)
+        runs += len(specs)
+        by_run = {r["run"]: r for r in rows}
+        per = len(family)
+        for j, f in enumerate(factors):
+            members = [by_run[j * per + i] for i in range(per)]
+            ok = all(r["converged"] for r in members)
+            worst = max(r["tail_max_error_deg"] for r in members)
+            results[f] = (ok, worst)
+
+    evaluate(list(coarse))
+
+    def ok_factors():
+        return sorted(f for f, (ok, _) in results.items() if ok)
+
+    for _ in range(refine):
+        good = ok_factors()
+        if not good:
+            break
+        lo, hi = good[0], good[-1]
+        bad_below = [f for f, (ok, _) in results.items() if not ok and f < lo]
+        bad_above = [f for f, (ok, _) in results.items() if not ok and f > hi]
+        new = []
+        if bad_below:
+            new.append(math.sqrt(lo * max(bad_below)))
+        if bad_above:
+            new.append(math.sqrt(hi * min(bad_above)))
+        if not new:
+            break
+        evaluate(new)
+    factors = sorted(results)
+    good = ok_factors()
+    smallest = good[0] if good else float("nan")
+    largest = good[-1] if good else float("nan")
+    below = [f for f in factors if f < smallest and not results[f][0]] if good else []
+    above = [f for f in factors if f > largest and not results[f][0]] if good else []
+    return ScaleSweep(
+        factors=factors,
+        converged=[results[f][0] for f in factors],
+        worst_error_deg=[results[f][1] for f in factors],
+        smallest=smallest,
+        largest=largest,
+        bracket_low=max(below) if below else float("nan"),
+        bracket_high=min(above) if above else float("nan"),
+        runs=runs,
+    )
+
+
+def format_scale_sweep(s: ScaleSweep, config: RunConfig) -> str:
+    lam = config.input_gain_mismatch
+    lines = ["B scale factor   Lambda (roll/pitch, yaw)   converged   worst last-quarter error"]
+    for f, ok, w in zip(s.factors, s.converged, s.worst_error_deg):
+        lines.append(f"{f:>14.4g}   {lam[0] * f:>9.4g}, {lam[2] * f:<9.4g}      {'yes' if ok else 'no ':<9}   {w:.3f} deg")
+    if math.isnan(s.smallest):
+        lines.append("no factor tried converged on the whole family")
+    else:
+        lo = f" (fails at {s.bracket_low:.4g})" if not math.isnan(s.bracket_low) else " (no failure below the range tried)"
+        hi = f" (fails at {s.bracket_high:.4g})" if not math.isnan(s.bracket_high) else " (no failure above the range tried)"
+        lines.append(f"converges for B scale factors from {s.smallest:.4g}{lo} to {s.largest:.4g}{hi}; {s.runs} runs")
+    return "\n".join(lines)
