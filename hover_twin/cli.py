@@ -69,6 +69,21 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ideal", action="store_true", help="no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit")
     run.add_argument("--csv", type=Path, metavar="PATH", help="write one row per control period")
     run.add_argument("--model", type=Path, metavar="FILE.xml", help="MJCF of the test bed (default: the packaged models/hover.xml)")
+    run.add_argument("--rrd", type=Path, metavar="PATH", help="write a Rerun recording of the run (.rrd)")
+    run.add_argument("--spawn", action="store_true", help="open a Rerun viewer and stream the run to it live")
+    run.add_argument(
+        "--connect",
+        nargs="?",
+        const="",
+        metavar="URL",
+        help="stream the run to a running Rerun viewer or gRPC server (default rerun+http://127.0.0.1:9876/proxy; a bare port means 127.0.0.1)",
+    )
+
+    view = sub.add_parser("view", help="open a Rerun recording (.rrd) in the viewer")
+    view.add_argument("path", type=Path, metavar="PATH", help="a recording written by run --rrd")
+    from .sweep_cli import register
+
+    register(sub)
     return parser
 
 
@@ -118,6 +133,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.csv is not None:
         check_writable(args.csv, "--csv")
+    recording = args.rrd is not None or args.spawn or args.connect is not None
+    if args.rrd is not None:
+        check_writable(args.rrd, "--rrd")
+    if args.connect is not None:
+        from .rerun_log import RecordingError, check_reachable, grpc_url
+
+        try:  # a bad URL or no server is bad input: report it before running
+            args.connect = grpc_url(args.connect)
+            check_reachable(args.connect)
+        except RecordingError as exc:
+            raise UsageError(str(exc)) from None
     from .plant import DEFAULT_MODEL
     from .simulate import cached_plant, simulate
 
@@ -127,9 +153,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         observers = []
         if args.csv is not None:
             observers.append(outputs.enter_context(CsvSink(args.csv)))
+        recorder = None
+        if recording:  # rerun is imported only for a recording (it takes half a second)
+            from .rerun_log import RecordingError, open_recording
+
+            try:
+                recorder = outputs.enter_context(open_recording(config, rrd=args.rrd, spawn=args.spawn, connect=args.connect, plant=plant))
+            except RecordingError as exc:
+                raise UsageError(str(exc)) from None
+            observers.append(recorder)
         previous = signal.signal(signal.SIGTERM, _raise_terminate)
         try:
             result = simulate(config, plant=plant, on_chunk=observers)
+            if recorder is not None:
+                recorder.finish(result)  # the rest of the rows, the events, the summary
         finally:
             signal.signal(signal.SIGTERM, previous)
     print(format_summary(result))
@@ -138,13 +175,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK if result.status.ok else EXIT_FAULT
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from .rerun_log import RecordingError, view
+
+    try:
+        return view(args.path)
+    except RecordingError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
         if args.command is None:
             args = parser.parse_args(["run", *(argv if argv is not None else sys.argv[1:])])
-        return {"run": cmd_run}[args.command](args)
+        return args.func(args) if hasattr(args, "func") else {"run": cmd_run, "view": cmd_view}[args.command](args)
     except (UsageError, ConfigError, OutputError, ModelError) as exc:
         print(f"hover-twin: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import math
+
 import numpy as np
-import scipy.linalg
 
 from .params import EstimateParams, Gains
 
@@ -30,13 +31,34 @@ def filter_matrices(k: float, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+def _expm3(m: list[list[float]]) -> list[list[float]]:
+    """exp of a 3x3 matrix in plain Python: scaling and squaring around a 20-term Taylor series.
+
+    Not scipy.linalg.expm: that goes through OpenBLAS, whose worker threads then spin on the other
+    core for about 0.2 s, as long as a whole default run.
+    """
+    norm = max(sum(abs(v) for v in row) for row in m)
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    scaled = [[v / 2**squarings for v in row] for row in m]
+
+    def mul(x, y):
+        return [[sum(x[i][j] * y[j][c] for j in range(3)) for c in range(3)] for i in range(3)]
+
+    result = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    term = [row[:] for row in result]
+    for n in range(1, 21):
+        term = [[v / n for v in row] for row in mul(term, scaled)]
+        result = [[r + t for r, t in zip(rr, tt)] for rr, tt in zip(result, term)]
+    for _ in range(squarings):
+        result = mul(result, result)
+    return result
+
+
 def zoh_filter(k: float, alpha: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation: x+ = Ad x + Bd e_v with e_v held over dt."""
     a, b = filter_matrices(k, alpha)
-    aug = np.zeros((3, 3))
-    aug[:2, :2] = a
-    aug[:2, 2] = b
-    phi = scipy.linalg.expm(aug * dt)
+    aug = [[a[0, 0] * dt, a[0, 1] * dt, b[0] * dt], [a[1, 0] * dt, a[1, 1] * dt, b[1] * dt], [0.0, 0.0, 0.0]]
+    phi = np.array(_expm3(aug))
     return phi[:2, :2], phi[:2, 2]
 
 

@@ -41,6 +41,15 @@ def check_writable(path: Path, flag: str) -> Path:
     return path
 
 
+def publish(tmp: Path, path: Path) -> None:
+    """Rename a finished temporary file onto ``path`` with the permissions a new file would get
+    (mkstemp makes it 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    os.replace(tmp, path)
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
@@ -49,7 +58,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        publish(Path(tmp), path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -104,7 +113,7 @@ class CsvSink:
         assert self._file is not None and self._tmp is not None
         self._file.close()
         if exc_type is None:
-            os.replace(self._tmp, self.path)
+            publish(self._tmp, self.path)
         else:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(self._tmp)

@@ -3,8 +3,10 @@
 One explicit :class:`rerun.RecordingStream` per run (never the global one): application id
 ``hover_twin``, a fresh recording id per run, one timeline ``sim_time`` (a duration, seconds of
 simulated time). Row k of a :class:`~hover_twin.result.SimResult` is logged at ``sim_time = k dt``
-(``dt`` the control period), so every temporal entity below holds one row per control period,
-except ``voltage/reference`` (two rows per batch) and ``events`` (one row per event).
+(``dt`` the control period, rounded to whole nanoseconds), so every temporal entity below holds one
+row per control period, except ``voltage/reference`` (two rows per batch) and ``events`` (one row
+per event). The recording's name (a recording property) says scenario, duration, initial angles
+and seed.
 
 Entity paths
 ------------
@@ -15,14 +17,15 @@ Entity paths
 ``world``                      ViewCoordinates RIGHT_HAND_Z_UP (static)
 ``world/stand/<geom>``         the fixed stand: the world body's geoms of the MJCF (static)
 ``world/hover``                Transform3D of the frame: translation = pivot (0, 0, 0.5), rotation
-                               = true attitude quat_wxyz (sent as xyzw); TransformAxes3D (static)
+                               = true attitude quat_wxyz (sent as xyzw)
 ``world/hover/<geom>``         the frame's geoms (arms, pivot housing, motor housings; static)
 ``world/hover/rotor<i>``       Transform3D of rotor i = 1..4 about its hinge axis (z_B) by the
                                *display* angle (see below); ``.../rotor<i>/prop<i>`` its propeller
 ``world/hover/thrust``         Arrows3D, one per rotor, from above each propeller along +z_B,
                                length THRUST_ARROW_M_PER_N * b (Kv V_i)^2
 ``world/desired``              Transform3D of the desired attitude quat_des_wxyz at the pivot, with
-                               an axis triad and a translucent ghost of the arms (``.../ghost``)
+                               an axis triad (TransformAxes3D, 0.3 m, static) and a translucent
+                               green ghost of the arms (``world/desired/ghost/<geom>``, static)
 =============================  ===============================================================
 
 Every geom is read from the compiled model (``Plant.model``: geom_type/size/pos/quat/rgba, body
@@ -44,16 +47,18 @@ Time series (Scalars; styling logged once, static, with SeriesLines names and co
 entity                   series (in this order)                                      unit
 =======================  ==========================================================  =========
 ``attitude/roll``        actual, desired, measured (quantised, noisy) roll           deg
+                         (Z-Y-X Euler angles of quat_wxyz, quat_des_wxyz and of the
+                         measured quaternion the controller sees, quat_meas_wxyz)
 ``attitude/pitch``       actual, desired, measured pitch                             deg
 ``attitude/yaw``         actual, desired, measured yaw (wrapped to (-180, 180])      deg
 ``error/angle``          attitude error angle 2 acos|e_s|                            deg
 ``error/e_v``            e_v1, e_v2, e_v3 (true error quaternion's vector part)      1
 ``voltage/V``            V1, V2, V3, V4 applied (after the limit)                    V
 ``voltage/reference``    bias V_b, limit V_max (V_max omitted when infinite)         V
-``controller/u``         u1, u2, u3 (virtual input, eq. 5)                           V^2
-``controller/p``         p1, p2, p3 (filter state, eq. 30)                           1
-``controller/eta``       eta1, eta2, eta3 (filter state)                             1
-``controller/e_f``       ef1, ef2, ef3 (filtered error)                              1
+``controller/u``         u1, u2, u3 (virtual input, eqs. 5 and 30-31)                V^2
+``controller/p``         p1, p2, p3 (filter state, eqs. 17-18)                       1
+``controller/eta``       eta1, eta2, eta3 (filter state, eqs. 17-18)                 1
+``controller/e_f``       ef1, ef2, ef3 (filtered error, eq. 19)                      1
 ``rotors/speed``         rotor 1..4 speed relative to the frame about z_B            rad/s
 ``events``               TextLog: "a motor reached V_max", the exit status           -
 =======================  ==========================================================  =========
@@ -67,7 +72,9 @@ Metadata (all static):
 ``metadata/parameters``    TextDocument (markdown): plant truth vs estimates, B, B_hat, Lambda,
                            gains, limits; plus AnyValues with the same numbers
 ``metadata/summary``       TextDocument (markdown): exit status, metrics, versions; plus
-                           AnyValues (hover_twin_version, status, every metric)
+                           AnyValues (hover_twin_version, rerun_sdk_version, mujoco_version,
+                           status, message, rows, every field of metrics.Metrics); written when
+                           the run ends ("run in progress" until then)
 =========================  ===================================================================
 
 A default blueprint goes with the recording (:func:`blueprint`): the 3D view large on the left
@@ -76,10 +83,10 @@ with the event log under it, and on the right tabs "Attitude", "Error", "Voltage
 
 Python use::
 
-    rec = new_recording(config)
-    rec.save("run.rrd", default_blueprint=blueprint())
-    log_result(rec, result)              # a finished SimResult, column-wise
-    rec.disconnect()
+    rec = new_recording(result.config)
+    rec.save("run.rrd")                  # or rec.connect_grpc(url), rec.spawn(), ...
+    log_result(rec, result)              # a finished SimResult, column-wise, with the blueprint
+    rec.disconnect()                     # writes the footer
 
 or live, as a chunk observer of :func:`~hover_twin.simulate.simulate`::
 
@@ -87,9 +94,14 @@ or live, as a chunk observer of :func:`~hover_twin.simulate.simulate`::
         result = simulate(config, on_chunk=sink)
         sink.finish(result)
 
-Bulk data is sent with ``send_columns`` only. :class:`RecordingSink` sends the rows that are new
-since its last send whenever ``batch_s`` of simulated time have accumulated or ``latency_s`` of
-wall time have passed (so a live viewer updates a few times a second), and keeps no rows itself.
+Bulk data is sent with ``send_columns`` only, one call per entity and batch. :class:`RecordingSink`
+sends the rows that are new since its last send whenever ``batch_s`` (5 s) of simulated time have
+accumulated or ``latency_s`` (0.25 s) of wall time have passed, so a live viewer updates while the
+run goes on and the sink holds at most one batch of rows whatever the duration.
+
+Cost (2-core machine, default 20 s run, see :func:`measure_recording_overhead`): the file is about
+6.2 MB; the recording adds about 40 ms to a 120 ms run, of which ~8 ms blueprint, ~2 ms static
+content, ~15-20 ms the rows (19 entities x 10,000 rows), ~2 ms summary, ~6 ms closing the file.
 """
 
 from __future__ import annotations
@@ -98,8 +110,11 @@ import contextlib
 import math
 import os
 import signal
+import shutil
 import socket
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -119,15 +134,17 @@ import rerun.blueprint as rrb
 from . import __version__, quat
 from .config import to_toml
 from .params import RunConfig
-from .result import COL_CONTROLLER, COL_QUAT, COL_QUAT_MEAS, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
+from .result import COL_CONTROLLER, COL_QUAT, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
 
 APPLICATION_ID = "hover_twin"
 TIMELINE = "sim_time"
 DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 SPIN_DISPLAY_SCALE = 1.0 / 50.0  # logged rotor angle = true hinge angle * this (see the docstring)
-THRUST_ARROW_M_PER_N = 0.1  # arrow length per newton of thrust
-GHOST_RGBA = (60, 200, 90, 90)
+THRUST_ARROW_M_PER_N = 0.25  # arrow length per newton of thrust (2 V: 12 mm, 10 V: 0.3 m, 24 V: 1.7 m)
+GHOST_RGBA = (40, 190, 80, 110)
+GHOST_INFLATE = (1.0, 1.0, 1.0)  # ghost arm half sizes = arm half sizes * this + GHOST_PAD
+GHOST_PAD = 0.008  # m: the ghost shows around the arms when it covers them
 DEFAULT_BATCH_S = 5.0  # simulated seconds per send_columns batch at most
 DEFAULT_LATENCY_S = 0.25  # wall seconds between sends at most (live viewers)
 
@@ -172,7 +189,7 @@ def new_recording(config: RunConfig | None = None, *, recording_id: str | uuid.U
     return rec
 
 
-def blueprint() -> rrb.Blueprint:
+def blueprint(active_tab: int | str = 0) -> rrb.Blueprint:
     """The default layout: the 3D test bed large, the time series in tabs beside it."""
 
     def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
@@ -205,10 +222,10 @@ def blueprint() -> rrb.Blueprint:
         origin=WORLD,
         name="Test bed (frame, desired attitude in green, thrust arrows)",
         background=(245, 245, 245),
-        eye_controls=rrb.EyeControls3D(position=(0.95, -1.15, 0.95), look_target=(0.0, 0.0, 0.42), eye_up=(0.0, 0.0, 1.0)),
+        eye_controls=rrb.EyeControls3D(position=(0.55, -0.75, 0.85), look_target=(0.0, 0.0, 0.45), eye_up=(0.0, 0.0, 1.0)),
     )
     left = rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[5, 1])
-    tabs = rrb.Tabs(attitude, error, voltages, controller, info, active_tab=0)
+    tabs = rrb.Tabs(attitude, error, voltages, controller, info, active_tab=active_tab)
     return rrb.Blueprint(
         rrb.Horizontal(left, tabs, column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"),
@@ -397,7 +414,7 @@ class Scene:
 
     frame_path: str
     frame_pos: np.ndarray  # (3,) float32, the pivot in the world
-    rotors: tuple  # per rotor: (entity path, translation (3,) float32 in the frame, unit hinge axis (3,))
+    rotors: tuple  # per rotor: (entity path, translation (3,) float32, unit hinge axis (3,), rest quat_wxyz or None)
     static: tuple  # (entity path, archetype) pairs, logged static
 
 
@@ -413,7 +430,9 @@ def scene(plant, config: RunConfig) -> Scene:
     for b in rotor_ids:
         joint = int(m.body_jntadr[b])
         axis = np.array(m.jnt_axis[joint] if m.body_jntnum[b] > 0 else (0.0, 0.0, 1.0), dtype=float)
-        rotors.append((paths[b], np.asarray(m.body_pos[b], dtype=np.float32), axis / np.linalg.norm(axis)))
+        body_quat = np.asarray(m.body_quat[b], dtype=float)  # wxyz, rest orientation in the frame
+        rest = None if np.allclose(body_quat, (1.0, 0.0, 0.0, 0.0)) else body_quat
+        rotors.append((paths[b], np.asarray(m.body_pos[b], dtype=np.float32), axis / np.linalg.norm(axis), rest))
     origins = []  # thrust arrows start at the thrust sites, lifted above the propeller tops
     for i, b in enumerate(rotor_ids, start=1):
         site = np.array(m.site_pos[m.site(f"thrust{i}").id], dtype=float)
@@ -430,15 +449,22 @@ def scene(plant, config: RunConfig) -> Scene:
     for b in range(1, m.nbody):  # bodies without a joint (none in hover.xml): their pose once
         if m.body_jntnum[b] == 0 and b != frame_id and b not in rotor_ids:
             static.append((paths[b], rr.Transform3D(translation=m.body_pos[b], quaternion=rr.Quaternion(xyzw=quat.to_xyzw(m.body_quat[b])))))
-    static.append((frame_path, rr.TransformAxes3D(0.12)))
     static.append((DESIRED, rr.TransformAxes3D(0.3)))
     for g in _visible_geoms(m):
         if m.geom_bodyid[g] == frame_id and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-            static.append((f"{DESIRED}/ghost/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", geom_archetype(m, g, rgba=GHOST_RGBA)))
+            ghost = rr.Boxes3D(
+                half_sizes=[np.asarray(m.geom_size[g]) * GHOST_INFLATE + GHOST_PAD],
+                centers=[m.geom_pos[g]],
+                quaternions=[rr.Quaternion(xyzw=quat.to_xyzw(m.geom_quat[g]))],
+                colors=[GHOST_RGBA],
+                fill_mode=rr.components.FillMode.Solid,
+            )
+            static.append((f"{DESIRED}/ghost/{rr.escape_entity_path_part(m.geom(g).name or f'geom{g}')}", ghost))
     static.append(
         (
             f"{frame_path}/thrust",
-            rr.Arrows3D(vectors=np.zeros((4, 3)), origins=np.array(origins), colors=[(235, 180, 0)] * 4, radii=0.006, labels=["F1", "F2", "F3", "F4"], show_labels=False),
+            # no static vectors: static data would hide the per-row ones
+            rr.Arrows3D.from_fields(origins=np.array(origins), colors=[(235, 180, 0)] * 4, radii=[0.006], labels=["F1", "F2", "F3", "F4"], show_labels=False),
         )
     )
 
@@ -493,35 +519,76 @@ def _descriptor(component: str) -> rr.ComponentDescriptor:
 _F32 = pa.field("item", pa.float32(), nullable=False)
 
 
+def _time_column(seconds) -> rr.TimeColumn:
+    """``sim_time`` for times in seconds, rounded to whole nanoseconds (Rerun would truncate floats:
+    2.05 s would become 2.049999999 s)."""
+    ns = np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
+@lru_cache(maxsize=64)
+def _offsets(rows: int, per_row: int) -> np.ndarray:
+    return np.arange(0, rows * per_row + 1, per_row, dtype=np.int32)
+
+
+def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product of (n, 4) quat_wxyz arrays."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.column_stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def _owned(values, dtype) -> np.ndarray:
+    """A C-contiguous array of ``dtype`` that nothing else writes to.
+
+    pyarrow wraps numpy memory without a copy and Rerun encodes the chunk later, on its own
+    thread: an array handed over must never change afterwards (a reused buffer would turn up as
+    the last values written into it).
+    """
+    a = np.asarray(values)
+    if a.dtype != dtype or not a.flags.c_contiguous or not a.flags.owndata:
+        a = np.array(a, dtype=dtype, order="C", copy=True)
+    return a
+
+
 def _vector_column(component: str, values: np.ndarray, per_row: int = 1) -> rr.ComponentColumn:
     """(n * per_row, d) float vectors as a column of n rows of ``per_row`` fixed-size float32 lists.
 
-    The same arrow layout as ``rr.Transform3D.columns`` etc. build, at a third of the cost.
+    The same arrow layout as ``rr.Transform3D.columns`` etc. build, at a third of the cost. ``values``
+    must not be written to afterwards if it is already float32 and contiguous (see :func:`_owned`).
     """
     d = values.shape[-1]
-    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
-    rows = len(flat) // (d * per_row)
+    flat = pa.array(_owned(values, np.float32).reshape(-1))
     batch = pa.FixedSizeListArray.from_arrays(flat, type=pa.list_(_F32, d))
-    return rr.ComponentColumn(_descriptor(component), _Arrow(batch), offsets=np.arange(0, rows * per_row + 1, per_row, dtype=np.int32))
+    return rr.ComponentColumn(_descriptor(component), _Arrow(batch), offsets=_offsets(len(batch) // per_row, per_row))
 
 
 def _scalar_column(values: np.ndarray) -> rr.ComponentColumn:
     """(n,) or (n, k) float64 as n rows of k scalars (``rr.Scalars.columns`` layout)."""
-    values = np.ascontiguousarray(values, dtype=np.float64)
+    values = _owned(values, np.float64)
     n = values.shape[0]
     k = values.size // n if n else 1
-    return rr.ComponentColumn(_descriptor("Scalars:scalars"), _Arrow(pa.array(values.reshape(-1))), offsets=np.arange(0, n * k + 1, k, dtype=np.int32))
+    return rr.ComponentColumn(_descriptor("Scalars:scalars"), _Arrow(pa.array(values.reshape(-1))), offsets=_offsets(n, k))
 
 
 class RecordingSink:
     """Sends a run to a recording stream column-wise, as a chunk observer of ``simulate``.
 
-    ``sink(result, k0, k1)`` is called by ``simulate(..., on_chunk=sink)`` after each chunk with the
-    rows [0, k1) so far; the sink sends the rows [sent, k1) that are new since its last send, one
+    ``sink(chunk, k0, k1)`` is called by ``simulate(..., on_chunk=sink)`` after each chunk with a
+    result holding the run's rows k0..k1-1 (row k at ``raw[k - first_period]``; a result holding all
+    rows from 0 works too). The sink sends the rows [sent, k1) that are new since its last send, one
     ``send_columns`` per entity, once ``batch_s`` of simulated time are pending or ``latency_s`` of
-    wall time have passed (``batch_s=0``: every chunk at once). ``finish(result)`` sends the rest,
-    the events and the summary. Static content (model, styles, configuration) is sent on creation.
-    The sink holds no rows: memory stays bounded whatever the duration.
+    wall time have passed (``batch_s=0``: every chunk at once); rows not yet due are copied, so at
+    most one batch (plus one chunk) is held. ``finish(result)`` sends the rest, the events, the exit
+    status and the summary. Static content (model, styles, configuration) is sent on creation.
+    SIGINT/SIGTERM are held while a batch is being sent, so an interrupt never splits one.
     """
 
     def __init__(
@@ -549,6 +616,7 @@ class RecordingSink:
         self.buffered_to = 0  # rows [sent, buffered_to) are in ``pending``
         self.pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (first row, raw rows, quat_des rows)
         self.signals: tuple[str, ...] | None = None
+        self._constants: dict = {}  # translation columns of fixed joints' bodies, by (entity, rows)
         self.signal_cols: dict = {}
         self.metrics = _accumulator(config)  # the summary metrics, from the rows as they are sent
         self.events_sent = 0
@@ -612,22 +680,24 @@ class RecordingSink:
 
     def _send_rows(self, a: int, raw: np.ndarray, q_des: np.ndarray) -> None:
         send, sc, n = self.rec.send_columns, self.scene, raw.shape[0]
-        index = [rr.TimeColumn(TIMELINE, duration=np.arange(a, a + n) * self.dt)]
+        index = [_time_column(np.arange(a, a + n) * self.dt)]
         q = raw[:, COL_QUAT]
         volts = raw[:, COL_VOLTAGE]
 
         # 3D: poses (translation per row too: a Transform3D row replaces the whole transform)
-        pivot = _vector_column("Transform3D:translation", np.broadcast_to(sc.frame_pos, (n, 3)))
+        pivot = self._constant_translation(sc.frame_path, sc.frame_pos, n)
         send(sc.frame_path, index, [pivot, _vector_column("Transform3D:quaternion", quat.to_xyzw(q))], strict=True)
         send(DESIRED, index, [pivot, _vector_column("Transform3D:quaternion", quat.to_xyzw(q_des))], strict=True)
         half = (0.5 * SPIN_DISPLAY_SCALE) * raw[:, COL_ROTOR_ANGLE]
         sin_half, cos_half = np.sin(half), np.cos(half)
-        xyzw = np.empty((n, 4), dtype=np.float32)
-        for i, (path, pos, axis) in enumerate(sc.rotors):
+        for i, (path, pos, axis, rest) in enumerate(sc.rotors):
+            xyzw = np.empty((n, 4), dtype=np.float32)  # a new buffer per send: Rerun reads it later
             xyzw[:, :3] = sin_half[:, i : i + 1] * axis
             xyzw[:, 3] = cos_half[:, i]
-            translation = _vector_column("Transform3D:translation", np.broadcast_to(pos, (n, 3)))
-            send(path, index, [translation, _vector_column("Transform3D:quaternion", xyzw)], strict=True)
+            if rest is not None:  # body pose = rest orientation (x) hinge rotation
+                spin = np.column_stack([xyzw[:, 3], xyzw[:, :3]]).astype(float)
+                xyzw = quat.to_xyzw(_multiply(np.broadcast_to(rest, spin.shape), spin)).astype(np.float32)
+            send(path, index, [self._constant_translation(path, pos, n), _vector_column("Transform3D:quaternion", xyzw)], strict=True)
         vectors = np.zeros((n, 4, 3), dtype=np.float32)
         vectors[:, :, 2] = (THRUST_ARROW_M_PER_N * self.thrust_per_V2) * volts * volts
         send(f"{sc.frame_path}/thrust", index, [_vector_column("Arrows3D:vectors", vectors.reshape(-1, 3), per_row=4)], strict=True)
@@ -635,9 +705,10 @@ class RecordingSink:
         # time series, derived through a SimResult of the batch: the same formulas as the result's,
         # and the metrics accumulator reuses them
         batch = SimResult(config=self.config, raw=raw, controller_signals=self.signals, quat_des_wxyz=q_des, first_period=a)
-        euler, euler_des, euler_meas = batch.euler_deg, batch.euler_des_deg, batch.euler_meas_deg
+        # (axis, row, series): each axis's [actual, desired, measured] block contiguous
+        angles = np.stack([batch.euler_deg, batch.euler_des_deg, batch.euler_meas_deg], axis=0).transpose(2, 1, 0).copy()
         for i, axis in enumerate(AXES):
-            send(ATTITUDE[axis], index, [_scalar_column(np.column_stack([euler[:, i], euler_des[:, i], euler_meas[:, i]]))], strict=True)
+            send(ATTITUDE[axis], index, [_scalar_column(angles[i])], strict=True)
         send(ERROR_ANGLE, index, [_scalar_column(batch.error_angle_deg)], strict=True)
         send(ERROR_EV, index, [_scalar_column(batch.e_v)], strict=True)
         send(VOLTAGE, index, [_scalar_column(volts)], strict=True)
@@ -647,12 +718,21 @@ class RecordingSink:
             if cols is not None:
                 send(entity, index, [_scalar_column(raw[:, cols])], strict=True)
         ends = np.array(sorted({a, a + n - 1}))
-        send(VOLTAGE_REF, [rr.TimeColumn(TIMELINE, duration=ends * self.dt)], [_scalar_column(np.tile(self.refs, (len(ends), 1)))], strict=True)
+        send(VOLTAGE_REF, [_time_column(ends * self.dt)], [_scalar_column(np.tile(self.refs, (len(ends), 1)))], strict=True)
         if self.metrics is not None:
             if self.metrics.rows == a:
                 self.metrics.update(batch)
             else:  # a gap: the run's own rows will have to do
                 self.metrics = None
+
+    def _constant_translation(self, path: str, pos: np.ndarray, n: int) -> rr.ComponentColumn:
+        key = (path, n)
+        column = self._constants.get(key)
+        if column is None:
+            if len(self._constants) > 64:
+                self._constants.clear()
+            column = self._constants[key] = _vector_column("Transform3D:translation", np.broadcast_to(pos, (n, 3)))
+        return column
 
     def _send_events(self, result: SimResult) -> None:
         new = result.events[self.events_sent :]
@@ -662,7 +742,7 @@ class RecordingSink:
         levels = [_status_level(result.status) if text.startswith(status_prefix) else rr.TextLogLevel.WARN for _, text in new]
         self.rec.send_columns(
             EVENTS,
-            indexes=[rr.TimeColumn(TIMELINE, duration=[t for t, _ in new])],
+            indexes=[_time_column([t for t, _ in new])],
             columns=rr.TextLog.columns(text=[text for _, text in new], level=levels),
             strict=True,
         )
@@ -680,7 +760,7 @@ class RecordingSink:
                 text = f"exit status: {result.status.value}" + (f" ({result.message})" if result.message else "") + f" after {t_end:g} s"
                 self.rec.send_columns(
                     EVENTS,
-                    indexes=[rr.TimeColumn(TIMELINE, duration=[t_end])],
+                    indexes=[_time_column([t_end])],
                     columns=rr.TextLog.columns(text=[text], level=[_status_level(result.status)]),
                     strict=True,
                 )
@@ -728,6 +808,21 @@ def log_result(rec: rr.RecordingStream, result: SimResult, *, plant=None, send_b
 # sinks for the command line
 
 
+def rerun_binary() -> str | None:
+    """The ``rerun`` CLI/viewer binary that rerun-sdk installs (``$RERUN_CLI_PATH`` first), or None."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+
+        bundled = Path(rerun_cli.__file__).resolve().parent / "rerun"
+        if bundled.is_file():
+            return str(bundled)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
+
+
 def grpc_url(text: str | None) -> str:
     """A gRPC proxy URL from ``--connect``'s argument: none = the default, a port = on 127.0.0.1."""
     if text is None or text == "":
@@ -744,16 +839,43 @@ def grpc_url(text: str | None) -> str:
     return text
 
 
-def check_reachable(url: str, timeout_s: float = 2.0) -> None:
+def check_reachable(url: str, timeout_s: float = 2.0, flag: str = "--connect") -> None:
     """Fail before simulating if nothing listens at the URL's host and port."""
     parsed = urllib.parse.urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "https://", 1))
     host = parsed.hostname or "127.0.0.1"
-    port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    try:
+        port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    except ValueError:
+        raise RecordingError(f"{flag}: bad port in {url}") from None
     try:
         with socket.create_connection((host, port), timeout=timeout_s):
             pass
     except OSError as exc:
-        raise RecordingError(f"--connect: no Rerun server at {url} ({exc.strerror or exc})") from None
+        raise RecordingError(f"{flag}: no Rerun server at {url} ({exc.strerror or exc})") from None
+
+
+SPAWN_PORT = 9876  # where ``--spawn`` starts the viewer (Rerun's default)
+
+
+def spawn_viewer(rec: rr.RecordingStream, port: int | None = None) -> str:
+    """Start a Rerun viewer listening on ``port`` (reused if one runs there); return its proxy URL."""
+    port = SPAWN_PORT if port is None else port
+    try:
+        rr.spawn(port=port, connect=False, executable_path=rerun_binary(), recording=rec)
+    except Exception as exc:
+        raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    try:  # rr.spawn waits for the port a few seconds and only warns: a viewer without a display dies
+        check_reachable(url, timeout_s=1.0, flag="--spawn")
+    except RecordingError:
+        raise RecordingError(f"--spawn: the viewer did not start listening on port {port} (no display?)") from None
+    return url
+
+
+def _file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 @contextlib.contextmanager
@@ -763,57 +885,106 @@ def open_recording(
     rrd: Path | str | None = None,
     spawn: bool = False,
     connect: str | None = None,
+    plant=None,
     recording_id: str | uuid.UUID | None = None,
     batch_s: float = DEFAULT_BATCH_S,
     latency_s: float = DEFAULT_LATENCY_S,
-    flush_timeout_s: float = 10.0,
+    flush_timeout_s: float = 30.0,
 ) -> Iterator[RecordingSink]:
     """A recording stream with the requested sinks and the default blueprint; yields its sink.
 
-    ``rrd``: the recording is written to a temporary file beside it and renamed onto it only when
-    the block ends without an exception (after the footer is written), so no half file ever
-    carries the final name. ``spawn``: start a viewer and stream to it. ``connect``: a gRPC URL.
+    ``rrd``: the recording goes to a temporary file beside ``rrd`` that is renamed onto it only after
+    the stream is closed (footer written): a crash never leaves a half file under the final name.
+    The block ending normally or by KeyboardInterrupt (what was sent is a valid recording) keeps
+    the file; any other exception removes it. Interrupts are held while the file is closed.
+    ``spawn``: start a viewer and stream to it. ``connect``: a gRPC proxy URL to stream to.
+    ``plant``: the compiled model the run uses (default: the one ``simulate`` would build).
     """
-    from .output import atomic_path
-
-    with contextlib.ExitStack() as stack:
-        tmp = stack.enter_context(atomic_path(Path(rrd))) if rrd is not None else None
+    rrd = Path(rrd) if rrd is not None else None
+    tmp: Path | None = None
+    if rrd is not None:
+        fd, name = tempfile.mkstemp(prefix=f".{rrd.name}.", suffix=".part", dir=rrd.parent if str(rrd.parent) else ".")
+        os.close(fd)
+        tmp = Path(name)
+        os.chmod(tmp, _file_mode())  # mkstemp makes 0600; a recording is an ordinary file
+    rec = None
+    try:
         rec = new_recording(config, recording_id=recording_id)
-        sinks = []
-        if tmp is not None:
-            sinks.append(rr.FileSink(str(tmp)))
+        urls = []
         if spawn:
-            try:
-                rec.spawn(connect=False)
-            except Exception as exc:
-                raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else exc}") from None
-            sinks.append(rr.GrpcSink(DEFAULT_GRPC_URL))
-        if connect is not None and not (spawn and connect == DEFAULT_GRPC_URL):  # no duplicate sinks
-            sinks.append(rr.GrpcSink(connect))
+            urls.append(spawn_viewer(rec))
+        if connect is not None:
+            urls.append(grpc_url(connect))
+        sinks = [rr.FileSink(str(tmp))] if tmp is not None else []
+        sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # no duplicate sinks
         rec.set_sinks(*sinks, default_blueprint=blueprint())
-        stack.callback(rec.disconnect)  # runs before the rename: the footer is in the file
-        if spawn or connect is not None:
-            stack.callback(_flush_quietly, rec, flush_timeout_s)
-        yield RecordingSink(rec, config, batch_s=batch_s, latency_s=latency_s)
+        sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s)
+        yield sink
+    except BaseException as exc:
+        keep = isinstance(exc, KeyboardInterrupt)
+        with _DeferSignals():
+            if rec is not None:
+                rec.disconnect()
+            if tmp is not None:
+                if keep and rrd is not None:
+                    os.replace(tmp, rrd)
+                else:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(tmp)
+        raise
+    else:
+        with _DeferSignals():
+            if urls:
+                _flush_quietly(rec, flush_timeout_s)
+            rec.disconnect()  # closes the file: footer written
+            if tmp is not None:
+                os.replace(tmp, rrd)
 
 
 def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:
     try:
         rec.flush(timeout_sec=timeout_s)
     except Exception as exc:  # a viewer that went away must not cost the run's files
-        import sys
-
         print(f"hover-twin: warning: streaming: {str(exc).splitlines()[0] if str(exc) else exc}", file=sys.stderr)
 
 
-def record_run(config: RunConfig, **sinks) -> SimResult:
+def is_rrd(path: Path | str) -> bool:
+    """Whether ``path`` starts like a Rerun recording (magic ``RRF``)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(3) == b"RRF"
+    except OSError:
+        return False
+
+
+def record_run(config: RunConfig, *, plant=None, **sinks) -> SimResult:
     """Simulate ``config`` and record it (``rrd=``, ``spawn=``, ``connect=`` as in :func:`open_recording`)."""
     from .simulate import simulate
 
-    with open_recording(config, **sinks) as sink:
-        result = simulate(config, on_chunk=sink)
+    with open_recording(config, plant=plant, **sinks) as sink:
+        result = simulate(config, plant=plant, on_chunk=sink)
         sink.finish(result)
     return result
+
+
+def launch_viewer(argv: list[str]) -> int:
+    """Run the viewer binary with ``argv`` and wait for it (a seam for tests)."""
+    return subprocess.call(argv)
+
+
+def view(path: Path | str) -> int:
+    """Open a recording in the Rerun viewer; returns the viewer's exit code."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(f"view: no such file: {path}")
+    if path.is_dir():
+        raise RecordingError(f"view: {path} is a directory")
+    if not is_rrd(path):
+        raise RecordingError(f"view: {path} is not a Rerun recording (.rrd)")
+    binary = rerun_binary()
+    if binary is None:
+        raise RecordingError("view: the Rerun viewer is not installed (it comes with rerun-sdk)")
+    return launch_viewer([binary, str(path)])
 
 
 def measure_recording_overhead(config: RunConfig | None = None, *, repeats: int = 5, folder: Path | str | None = None) -> dict:

@@ -206,10 +206,11 @@ class ClosedLoop:
             rows, status, message = self._run()
         except KeyboardInterrupt:
             # keep the rows of the chunk in flight that were complete before the interrupt
-            rows = self.rows_flushed
-            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
+            rows, status, message = self.rows_flushed, ExitStatus.INTERRUPTED, "interrupted"
             if self.in_flight:  # complete rows of the chunk that was running: keep and hand them on
                 rows, status, message = self._flush(rows, self.in_flight, status, message)
+            if status is ExitStatus.INTERRUPTED:
+                message = f"interrupted at t = {rows * self.config.rates.control_dt:.3f} s"
         finally:
             mujoco.set_mju_user_warning(previous_handler)
             if gc_was_enabled:

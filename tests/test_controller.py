@@ -22,6 +22,19 @@ def test_zoh_matches_continuous_filter_with_held_input():
     np.testing.assert_allclose(ad @ x0 + bd * e, sol.y[:, -1], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("k,alpha,dt", [(4.2, 2.7, 0.002), (0.7, 3.0, 0.002), (0.7, 3.0, 0.1), (40.0, 30.0, 1.0), (1.0, 1.0, 1e-6)])
+def test_zoh_equals_scipy_expm_of_the_augmented_matrix(k, alpha, dt):
+    import scipy.linalg
+
+    a, b = filter_matrices(k, alpha)
+    aug = np.zeros((3, 3))
+    aug[:2, :2], aug[:2, 2] = a, b
+    phi = scipy.linalg.expm(aug * dt)
+    ad, bd = zoh_filter(k, alpha, dt)
+    np.testing.assert_allclose(ad, phi[:2, :2], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(bd, phi[:2, 2], rtol=1e-12, atol=1e-15)
+
+
 def test_filter_matrices_are_eq_17_18():
     k, alpha = 0.7, 3.0
     a, b = filter_matrices(k, alpha)
