@@ -1,8 +1,10 @@
 """Per-period work between reading the physics and writing ctrl, as one function of plain floats.
 
-``period(w, x, y, z, noise_row, q_des_row) -> (ctrl, tail)`` takes the true quat_wxyz, returns the
-MuJoCo ctrl tuple and the row tail (measured quat, V1..V4, saturation mask, controller signals),
-and raises :class:`NonFiniteCommand` instead of producing a NaN command.
+``period(w, x, y, z, noise_row, q_des_row) -> tail`` takes the true quat_wxyz, writes MuJoCo's ctrl
+(V1^2..V4^2, then V1..V4 for the spin servos when the plant has them) through
+``write_ctrl(buffer, 0, *values)`` (a ``struct.Struct.pack_into`` over MjData.ctrl), and returns
+the row tail (measured quat, V1..V4, saturation mask, controller signals). It raises
+:class:`NonFiniteCommand` instead of writing a NaN or out-of-range command.
 
 Two builders give this function:
 - :func:`modular_period` composes the sensor, any :class:`Controller` and the voltage map;
@@ -22,7 +24,8 @@ from .controller import Controller, QuaternionFilterController
 from .params import ActuatorParams, SensorParams
 from .sensor import GimbalSensor, encoder_resolution
 
-PeriodFn = Callable[[float, float, float, float, list, list], tuple[tuple, tuple]]
+PeriodFn = Callable[[float, float, float, float, list, list], tuple]
+CtrlWriter = Callable[..., None]
 
 
 MAX_TABLE_COUNTS = 1 << 16  # encoders up to this resolution get lookup tables (2 x 0.5 MB at most)
@@ -49,7 +52,9 @@ class NonFiniteCommand(ArithmeticError):
     """The controller produced a NaN, infinite or, for MuJoCo, out-of-range input."""
 
 
-def modular_period(sensor: GimbalSensor, controller: Controller, vmap: VoltageMap, with_spin: bool) -> PeriodFn:
+def modular_period(
+    sensor: GimbalSensor, controller: Controller, vmap: VoltageMap, with_spin: bool, write_ctrl: CtrlWriter, ctrl_buffer
+) -> PeriodFn:
     measure, step = sensor.measure, controller.step
 
     def period(w, x, y, z, noise, q_des):
@@ -58,14 +63,22 @@ def modular_period(sensor: GimbalSensor, controller: Controller, vmap: VoltageMa
         v1, v2, v3, v4, mask = vmap(out[0], out[1], out[2])
         if not v1 + v2 + v3 + v4 < MAX_SANE_VOLTAGE_SUM:  # also False for NaN
             raise NonFiniteCommand(f"non-finite or out-of-range command u = ({out[0]!r}, {out[1]!r}, {out[2]!r})")
-        sq = (v1 * v1, v2 * v2, v3 * v3, v4 * v4)
-        return (sq + (v1, v2, v3, v4) if with_spin else sq), meas + (v1, v2, v3, v4, mask) + out
+        if with_spin:
+            write_ctrl(ctrl_buffer, 0, v1 * v1, v2 * v2, v3 * v3, v4 * v4, v1, v2, v3, v4)
+        else:
+            write_ctrl(ctrl_buffer, 0, v1 * v1, v2 * v2, v3 * v3, v4 * v4)
+        return meas + (v1, v2, v3, v4, mask) + out
 
     return period
 
 
 def fused_period(
-    sensor_params: SensorParams, controller: QuaternionFilterController, actuator: ActuatorParams, with_spin: bool
+    sensor_params: SensorParams,
+    controller: QuaternionFilterController,
+    actuator: ActuatorParams,
+    with_spin: bool,
+    write_ctrl: CtrlWriter,
+    ctrl_buffer,
 ) -> PeriodFn:
     """The paper's loop inlined. ``controller`` supplies gains and ZOH matrices and is reset here."""
     controller.reset()
@@ -111,10 +124,12 @@ def fused_period(
             cr, sr = cos(0.5 * roll), sin(0.5 * roll)
             cp, sp = cos(0.5 * pitch), sin(0.5 * pitch)
             cy, sy = cos(0.5 * yaw), sin(0.5 * yaw)
-        mw = cy * cp * cr + sy * sp * sr
-        mx = cy * cp * sr - sy * sp * cr
-        my = cy * sp * cr + sy * cp * sr
-        mz = sy * cp * cr - cy * sp * sr
+        # as quat.from_euler: products grouped left to right, so cc * cr == cy * cp * cr bit for bit
+        cc, ss, cs, sc = cy * cp, sy * sp, cy * sp, sy * cp
+        mw = cc * cr + ss * sr
+        mx = cc * sr - ss * cr
+        my = cs * cr + sc * sr
+        mz = sc * cr - cs * sr
         n0, n1, n2, n3 = noise
         mw *= n0
         mx *= n1
@@ -177,9 +192,10 @@ def fused_period(
             v4, mask = vmax, mask | 8
         if not v1 + v2 + v3 + v4 < MAX_SANE_VOLTAGE_SUM:  # also False for NaN
             raise NonFiniteCommand(f"non-finite or out-of-range command u = ({u1!r}, {u2!r}, {u3!r})")
-        tail = (qs, qx, qy, qz, v1, v2, v3, v4, mask, u1, u2, u3, e1, e2, e3, es, o1, o2, o3, k1, k2, k3, f1, f2, f3)
         if with_spin:
-            return (v1 * v1, v2 * v2, v3 * v3, v4 * v4, v1, v2, v3, v4), tail
-        return (v1 * v1, v2 * v2, v3 * v3, v4 * v4), tail
+            write_ctrl(ctrl_buffer, 0, v1 * v1, v2 * v2, v3 * v3, v4 * v4, v1, v2, v3, v4)
+        else:
+            write_ctrl(ctrl_buffer, 0, v1 * v1, v2 * v2, v3 * v3, v4 * v4)
+        return (qs, qx, qy, qz, v1, v2, v3, v4, mask, u1, u2, u3, e1, e2, e3, es, o1, o2, o3, k1, k2, k3, f1, f2, f3)
 
     return period

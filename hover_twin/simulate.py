@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import itertools
 import math
 import signal
 import struct
@@ -34,7 +35,17 @@ from .controller import Controller, QuaternionFilterController, make_controller
 from .params import PlantParams, RateParams, RunConfig
 from .plant import DEFAULT_MODEL, Plant, build_plant
 from .reference import desired_quat
-from .result import COL_OMEGA, COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
+from .result import (
+    COL_OMEGA,
+    COL_QUAT,
+    COL_QUAT_MEAS,
+    COL_ROTOR_ANGLE,
+    COL_ROTOR_SPEED,
+    COL_SAT_MASK,
+    N_STATE_COLS,
+    ExitStatus,
+    SimResult,
+)
 from .sensor import GimbalSensor, noise_multipliers
 from .kernel import NonFiniteCommand, fused_period, modular_period
 from .metrics import MetricsAccumulator
@@ -156,7 +167,7 @@ class ClosedLoop:
         self.q_des = np.empty((rows, 4))
         self.inputs = RunInputs(config)
         self.metrics = None if self.keep else MetricsAccumulator(config)
-        self.in_flight: list = []
+        self.in_flight: _RowBuffers | None = None
         self.inputs_chunk: tuple = (np.empty((0, 4)), np.empty((0, 4)))
         self.sat_seen = False
         self.rows_flushed = 0  # rows of the run done and handed on
@@ -184,13 +195,16 @@ class ClosedLoop:
         )  # in a streamed run the summary covers every row so far, not only these
 
     def period_fn(self):
-        """The fused kernel for the paper's controller, the modular composition for any other."""
+        """The fused kernel for the paper's controller, the modular composition for any other; both
+        write MjData.ctrl through a packed struct over its buffer (half the cost of numpy's setitem)."""
         config, ctl = self.config, self.controller
         with_spin = bool(self.plant.spin_actuators)
+        write = struct.Struct(f"{self.plant.model.nu}d").pack_into
+        ctrl_buffer = memoryview(self.data.ctrl).cast("B")
         if type(ctl) is QuaternionFilterController and self.fused:
-            return fused_period(config.sensor, ctl, config.actuator, with_spin)
+            return fused_period(config.sensor, ctl, config.actuator, with_spin, write, ctrl_buffer)
         ctl.reset()
-        return modular_period(GimbalSensor(config.sensor), ctl, VoltageMap(config.actuator), with_spin)
+        return modular_period(GimbalSensor(config.sensor), ctl, VoltageMap(config.actuator), with_spin, write, ctrl_buffer)
 
     def run(self) -> SimResult:
         start = time.perf_counter()
@@ -227,46 +241,22 @@ class ClosedLoop:
         self.mujoco_messages.append(text)
         self.events.append((self.data.time, f"MuJoCo: {text}"))
 
-    def _flush(self, k0: int, rows: list, status: ExitStatus, message: str) -> int:
-        """Move complete rows for k0.. into the table, hand them to the observers; return the new end."""
-        k = k0 + len(rows)
-        if not self.keep:
-            self.table_start = k0
-        i0 = k0 - self.table_start
-        self.raw[i0 : i0 + len(rows)] = rows
-        self.in_flight = []
-        self.rows_flushed = k
-        chunk = self.view(k0, k, status, message)
-        if self.metrics is not None:
-            self.metrics.update(chunk)
-            chunk.summary = self.metrics.result(k, status)
-        for observer in self.observers:
-            observer(chunk, k0, k)
-        return k
-
-    def _warning_text(self) -> str:
-        counts = ", ".join(physics_warnings(self.data)) or "no warning counted"
-        return f"{self.mujoco_messages[0]} ({counts})" if self.mujoco_messages else counts
-
-    def _mujoco_warning(self, text: str) -> None:
-        self.mujoco_messages.append(text)
-        self.events.append((self.data.time, f"MuJoCo: {text}"))
-
-    def _flush(self, k0: int, rows: list, status: ExitStatus, message: str) -> tuple[int, ExitStatus, str]:
-        """Move complete rows for k0.. into the table, check them, hand them on; return the new end."""
+    def _flush(self, k0: int, buffers: "_RowBuffers", status: ExitStatus, message: str) -> tuple[int, ExitStatus, str]:
+        """Move the complete rows of ``buffers`` (periods k0..) into the table, check them, hand them
+        on; return the new end, status and message."""
         config, dt = self.config, self.config.rates.control_dt
         if not self.keep:
             self.table_start = k0
         i0 = k0 - self.table_start
-        k = k0 + len(rows)
-        if rows:
-            self.raw[i0 : i0 + len(rows)] = rows
+        m = buffers.write(self.raw[i0:], self.plant)
+        k = k0 + m
+        if m:
             q_des, _ = self.inputs_chunk
-            self.q_des[i0 : i0 + len(rows)] = q_des[: len(rows)]
-        self.in_flight = []
+            self.q_des[i0 : i0 + m] = q_des[:m]
+        self.in_flight = None
         # |omega_B| is checked here, on the chunk, rather than per period: the run then ends at the
         # first row beyond the limit exactly as if it had been stopped there
-        omega = self.raw[i0 : k - self.table_start, COL_OMEGA]
+        omega = self.raw[i0 : i0 + m, COL_OMEGA]
         beyond = np.nonzero(np.einsum("ij,ij->i", omega, omega) > OMEGA_MAX_RAD_S**2)[0]
         if beyond.size:
             k = k0 + int(beyond[0])
@@ -292,53 +282,76 @@ class ClosedLoop:
     def _run(self) -> tuple[int, ExitStatus, str]:
         config, plant, data, n = self.config, self.plant, self.data, self.n
         model = plant.model
-        # memoryviews on MjData's own buffers: a list out and a packed write in cost half of numpy's
-        qpos_list, qvel_list = memoryview(data.qpos).tolist, memoryview(data.qvel).tolist
-        ctrl_bytes = memoryview(data.ctrl).cast("B")
-        pack_ctrl = struct.Struct(f"{model.nu}d").pack_into
-        has_rotors = bool(plant.spin_actuators)
-        pad = (0.0, 0.0, 0.0, 0.0)
-        period = self.period_fn()
+        # MjData's own buffers as bytes copies (joined into the table per chunk): a fraction of the
+        # cost of numpy's per-element conversions
+        qpos_bytes, qvel_bytes = memoryview(data.qpos).tobytes, memoryview(data.qvel).tobytes
+        unpack_quat = struct.Struct("4d").unpack_from
+        quat_offset = 8 * plant.pivot_qpos  # bytes: where quat_wxyz starts in qpos
+        period = self.period_fn()  # writes ctrl itself
         mj_step = mujoco.mj_step
         substeps = config.rates.substeps
         status, message = ExitStatus.COMPLETED, ""
         mujoco_messages = self.mujoco_messages  # filled by the warning handler during mj_step
+        # a run that keeps its rows draws its inputs in one go (the same numbers, fewer numpy calls)
+        whole_run = self.inputs.chunk(0, n) if self.keep else None
 
         k0 = 0
         while k0 < n and status is ExitStatus.COMPLETED:
             k1 = min(k0 + self.chunk, n)
-            self.inputs_chunk = q_des_chunk, noise_chunk = self.inputs.chunk(k0, k1)
-            rows: list = []
-            self.in_flight = rows  # complete rows not yet in the table: kept on an interrupt
-            append = rows.append
+            if whole_run is not None:
+                self.inputs_chunk = q_des_chunk, noise_chunk = whole_run[0][k0:k1], whole_run[1][k0:k1]
+            else:
+                self.inputs_chunk = q_des_chunk, noise_chunk = self.inputs.chunk(k0, k1)
+            buffers = self.in_flight = _RowBuffers()  # complete rows not yet in the table: kept on an interrupt
+            add_pos, add_vel, add_tail = buffers.pos.append, buffers.vel.append, buffers.tail.append
             for noise, q_des in zip(noise_chunk.tolist(), q_des_chunk.tolist()):
-                qp = qpos_list()
-                qv = qvel_list()
+                qp = qpos_bytes()
+                w, x, y, z = unpack_quat(qp, quat_offset)
                 try:
-                    ctrl, tail = period(qp[0], qp[1], qp[2], qp[3], noise, q_des)
+                    tail = period(w, x, y, z, noise, q_des)
                 except NonFiniteCommand as exc:
                     status, message = ExitStatus.CONTROLLER_FAULT, str(exc)
                     break
-                pack_ctrl(ctrl_bytes, 0, *ctrl)
-                if has_rotors:
-                    row = qp + qv
-                else:
-                    row = qp
-                    row += pad
-                    row += qv
-                    row += pad
-                row += tail
-                append(row)
+                add_pos(qp)
+                add_vel(qvel_bytes())
+                add_tail(tail)
                 mj_step(model, data, substeps)
                 if mujoco_messages:  # MuJoCo warned inside this step (and may have reset the state)
                     status, message = ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {self._warning_text()}"
                     break
             if status is ExitStatus.COMPLETED:
-                expected_time = (k0 + len(rows)) * config.rates.control_dt
+                expected_time = (k0 + len(buffers.tail)) * config.rates.control_dt
                 if physics_warnings(data):
                     status, message = ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {self._warning_text()}"
                 elif abs(data.time - expected_time) > 0.5 * config.rates.physics_dt:
                     status = ExitStatus.PHYSICS_FAULT
                     message = f"MuJoCo time {data.time:.4f} s, expected {expected_time:.4f} s (a reset?)"
-            k0, status, message = self._flush(k0, rows, status, message)
+            k0, status, message = self._flush(k0, buffers, status, message)
         return k0, status, message
+
+
+class _RowBuffers:
+    """One chunk's rows as the loop produced them: qpos and qvel as raw bytes, the tail as tuples."""
+
+    def __init__(self):
+        self.pos: list[bytes] = []
+        self.vel: list[bytes] = []
+        self.tail: list[tuple] = []
+
+    def write(self, table: np.ndarray, plant: Plant) -> int:
+        """Write the complete rows into ``table`` (from its row 0); return how many."""
+        m = min(len(self.pos), len(self.vel), len(self.tail))  # an interrupt may fall between appends
+        if m == 0:
+            return 0
+        nq, nv = plant.model.nq, plant.model.nv
+        pos = np.frombuffer(b"".join(self.pos[:m]), dtype=np.float64).reshape(m, nq)
+        vel = np.frombuffer(b"".join(self.vel[:m]), dtype=np.float64).reshape(m, nv)
+        width = len(self.tail[0])
+        tail = np.frombuffer(struct.pack(f"{m * width}d", *itertools.chain.from_iterable(self.tail[:m])), dtype=np.float64)
+        rows = table[:m]
+        rows[:, COL_QUAT] = pos[:, plant.pivot_qpos : plant.pivot_qpos + 4]
+        rows[:, COL_ROTOR_ANGLE] = pos[:, list(plant.spin_qpos)] if plant.spin_qpos else 0.0
+        rows[:, COL_OMEGA] = vel[:, plant.pivot_dof : plant.pivot_dof + 3]
+        rows[:, COL_ROTOR_SPEED] = vel[:, list(plant.spin_dof)] if plant.spin_dof else 0.0
+        rows[:, COL_QUAT_MEAS.start :] = tail.reshape(m, width)
+        return m
