@@ -281,7 +281,6 @@ class BatchRun:
             for k in range(k0, k1):
                 row = raw[:, k]  # (nsim, ncols)
                 qp = qpos.T  # (nq, nsim) views
-                qv = qvel.T
                 w, x, y, z = qp[pq], qp[pq + 1], qp[pq + 2], qp[pq + 3]
                 # sensor, as fused_period: Z-Y-X angles, encoder counts, quaternion
                 s_ = 2.0 * (w * y - z * x)

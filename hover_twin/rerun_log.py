@@ -109,14 +109,12 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import signal
 import shutil
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import urllib.parse
 import uuid
@@ -133,7 +131,9 @@ import rerun.blueprint as rrb
 
 from . import __version__, quat
 from .config import to_toml
+from .output import publish
 from .params import RunConfig
+from .simulate import interrupts_deferred
 from .result import COL_CONTROLLER, COL_QUAT, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
 
 APPLICATION_ID = "hover_twin"
@@ -377,35 +377,6 @@ def summary_markdown(result: SimResult, values: dict) -> str:
 
 # --------------------------------------------------------------------------------------------
 # the sink
-
-
-class _DeferSignals:
-    """Hold SIGINT/SIGTERM while a batch is being sent, so an interrupt never splits a batch.
-
-    The signal is re-delivered to the previous handler (KeyboardInterrupt by default) right after
-    the block. Off the main thread signal handlers cannot be set; then this does nothing.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __enter__(self):
-        self.pending: list[int] = []
-        self.previous = {}
-        if threading.current_thread() is threading.main_thread():
-            for s in self.SIGNALS:
-                self.previous[s] = signal.signal(s, lambda signum, frame: self.pending.append(signum))
-        return self
-
-    def __exit__(self, *exc):
-        for s, handler in self.previous.items():
-            signal.signal(s, handler)
-        for signum in self.pending[:1]:
-            handler = self.previous[signum]
-            if callable(handler):
-                handler(signum, None)
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(signum)
-        return False
 
 
 @dataclass(frozen=True)
@@ -661,7 +632,7 @@ class RecordingSink:
 
     def flush(self, current: SimResult | None = None) -> None:
         """Send every pending row and the new events now (in batches of at most ``max_rows``)."""
-        with _DeferSignals():
+        with interrupts_deferred():
             if self.pending:
                 # a single piece due at once goes straight from the run's table, without a copy
                 if len(self.pending) == 1:
@@ -754,7 +725,7 @@ class RecordingSink:
             return
         self._take(result, 0, getattr(result, "first_period", 0) + result.n)
         self.flush(result)
-        with _DeferSignals():
+        with interrupts_deferred():
             t_end = self.sent * self.dt
             if not any(text.startswith(f"{result.status.value}:") for _, text in result.events):
                 text = f"exit status: {result.status.value}" + (f" ({result.message})" if result.message else "") + f" after {t_end:g} s"
@@ -872,12 +843,6 @@ def spawn_viewer(rec: rr.RecordingStream, port: int | None = None) -> str:
     return url
 
 
-def _file_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
 @contextlib.contextmanager
 def open_recording(
     config: RunConfig,
@@ -906,7 +871,6 @@ def open_recording(
         fd, name = tempfile.mkstemp(prefix=f".{rrd.name}.", suffix=".part", dir=rrd.parent if str(rrd.parent) else ".")
         os.close(fd)
         tmp = Path(name)
-        os.chmod(tmp, _file_mode())  # mkstemp makes 0600; a recording is an ordinary file
     rec = None
     try:
         rec = new_recording(config, recording_id=recording_id)
@@ -922,23 +886,23 @@ def open_recording(
         yield sink
     except BaseException as exc:
         keep = isinstance(exc, KeyboardInterrupt)
-        with _DeferSignals():
+        with interrupts_deferred():
             if rec is not None:
                 rec.disconnect()
             if tmp is not None:
                 if keep and rrd is not None:
-                    os.replace(tmp, rrd)
+                    publish(tmp, rrd)
                 else:
                     with contextlib.suppress(FileNotFoundError):
                         os.unlink(tmp)
         raise
     else:
-        with _DeferSignals():
+        with interrupts_deferred():
             if urls:
                 _flush_quietly(rec, flush_timeout_s)
             rec.disconnect()  # closes the file: footer written
             if tmp is not None:
-                os.replace(tmp, rrd)
+                publish(tmp, rrd)
 
 
 def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:

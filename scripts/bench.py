@@ -19,28 +19,14 @@ import argparse
 import json
 import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import mujoco  # noqa: E402
 
 from hover_twin.params import RunConfig  # noqa: E402
-from hover_twin.simulate import cached_plant, initial_quat, simulate  # noqa: E402
-
-
-def bare_rate(model: mujoco.MjModel, config: RunConfig, steps: int) -> float:
-    data = mujoco.MjData(model)
-    data.qpos[:4] = initial_quat(config)
-    data.ctrl[:4] = 100.0  # 10 V on every motor: rotors spinning as in a run
-    if model.nu > 4:
-        data.ctrl[4:] = 10.0
-    step = mujoco.mj_step
-    start = time.perf_counter()
-    for _ in range(steps):
-        step(model, data)
-    return steps / (time.perf_counter() - start)
+from hover_twin.simulate import cached_plant, simulate  # noqa: E402
+from hover_twin.sweep import bare_rate  # noqa: E402  (one definition of the bare loop for both figures)
 
 
 def closed_loop(config: RunConfig) -> tuple[float, float]:
@@ -59,7 +45,7 @@ def main(argv=None) -> int:
     simulate(config)  # warm up caches and the compiled plant
     bare, closed, realtime, ratios = [], [], [], []
     for _ in range(args.repeats):
-        b = bare_rate(model, config, steps)
+        b = bare_rate(steps)
         c, rt = closed_loop(config)
         bare.append(b)
         closed.append(c)
