@@ -247,3 +247,49 @@ def test_an_interrupt_during_an_observer_is_delivered_after_every_observer_had_t
     r = simulate(SHORT, on_chunk=[first, second], chunk_periods=250)
     assert r.status is ExitStatus.INTERRUPTED and r.n == 1000
     assert got[-2:] == [("first", 750), ("second", 750)]
+
+
+def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error():
+    """The CI version of scripts/long_run.py (1 h: 24 s wall, 79 MB peak RSS, flat over the hour)."""
+    from hover_twin.metrics import compute
+    from hover_twin.simulate import ClosedLoop, cached_plant
+
+    config = _with(SHORT, scenario=dict(duration=120.0))
+    norms, worst_late, table_rows = [], [], []
+
+    def watch(chunk, k0, k1):
+        norms.append(float(np.max(np.abs(np.linalg.norm(chunk.quat_wxyz, axis=1) - 1.0))))
+        if chunk.time_s[0] >= 60.0:
+            worst_late.append(float(chunk.error_angle_deg.max()))
+        table_rows.append(loop.raw.shape[0])
+
+    plant = cached_plant(config.plant, config.rates)
+    loop = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt), on_chunk=watch, keep_history=False)
+    r = loop.run()
+    assert r.status is ExitStatus.COMPLETED and r.first_period + r.n == config.n_periods
+    # memory: one second of rows whatever the duration, and nothing that grows with it
+    assert set(table_rows) == {500} and loop.q_des.shape[0] == 500 and r.raw.shape[0] <= 500
+    assert len(r.events) <= 2 and loop.in_flight is None
+    assert max(norms) < 1e-12
+    assert max(worst_late) < 2.0  # measured 1.06 deg over an hour
+    assert compute(r).duration_s == pytest.approx(120.0)
+    # the check can fail: a run that keeps its rows holds all of them
+    kept = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt), keep_history=True)
+    assert kept.raw.shape[0] == config.n_periods
+
+
+def test_a_crash_leaves_no_half_file_and_keeps_an_existing_one(tmp_path):
+    from hover_twin.output import CsvSink
+
+    target = tmp_path / "out.csv"
+    target.write_text("earlier result\n")
+
+    def crash(chunk, k0, k1):
+        if k1 >= 1000:
+            raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError):
+        with CsvSink(target) as sink:
+            simulate(SHORT, on_chunk=[sink, crash], chunk_periods=500)
+    assert target.read_text() == "earlier result\n"
+    assert list(tmp_path.iterdir()) == [target]
