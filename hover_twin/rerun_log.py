@@ -948,6 +948,8 @@ def view(path: Path | str) -> int:
     binary = rerun_binary()
     if binary is None:
         raise RecordingError("view: the Rerun viewer is not installed (it comes with rerun-sdk)")
+    if sys.platform.startswith("linux") and not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        raise RecordingError(f"view: no display here (DISPLAY and WAYLAND_DISPLAY unset); try: rerun --web-viewer {path}")
     return launch_viewer([binary, str(path)])
 
 

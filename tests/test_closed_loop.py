@@ -250,7 +250,7 @@ def test_an_interrupt_during_an_observer_is_delivered_after_every_observer_had_t
 
 
 def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error():
-    """The CI version of scripts/long_run.py (1 h: 24 s wall, 79 MB peak RSS, flat over the hour)."""
+    """The CI version of scripts/long_run.py (1 h: 21 s wall, 64 MB peak RSS, flat over the hour)."""
     from hover_twin.metrics import compute
     from hover_twin.simulate import ClosedLoop, cached_plant
 

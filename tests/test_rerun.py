@@ -370,8 +370,18 @@ def test_connect_to_a_closed_port_fails_before_simulating(capsys):
 def test_view_opens_the_recording_in_the_viewer(default_rrd, monkeypatch):
     calls = []
     monkeypatch.setattr(rl, "launch_viewer", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setenv("DISPLAY", ":0")
     assert cli.main(["view", str(default_rrd)]) == 0
     assert len(calls) == 1 and calls[0][-1] == str(default_rrd) and Path(calls[0][0]).name.startswith("rerun")
+
+
+def test_view_without_a_display_says_so_in_one_line(default_rrd, monkeypatch, capsys):
+    monkeypatch.setattr(rl, "launch_viewer", lambda argv: pytest.fail("viewer started"))
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    assert cli.main(["view", str(default_rrd)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no display" in err and "--web-viewer" in err
 
 
 @contextlib.contextmanager
