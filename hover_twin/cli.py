@@ -19,7 +19,7 @@ from . import __version__
 from .config import ConfigError, load_config
 from .metrics import compute
 from .output import CsvSink, OutputError, check_writable
-from .params import SCENARIOS, RunConfig
+from .params import IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from .plant import ModelError
 from .result import ExitStatus, SimResult
 
@@ -97,8 +97,10 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         overrides.setdefault("scenario", {})["duration"] = args.duration
     if args.seed is not None:
         overrides.setdefault("sensor", {})["seed"] = args.seed
-    config = load_config(args.config, overrides)
-    return config.ideal() if args.ideal else config
+    if args.ideal:  # before validation: an ideal run has no tilt limit to check the start against
+        for table, fields in IDEAL_OVERRIDES.items():
+            overrides.setdefault(table, {}).update(fields)
+    return load_config(args.config, overrides)
 
 
 def format_summary(result: SimResult) -> str:
@@ -149,26 +151,27 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running
-    with contextlib.ExitStack() as outputs:
-        observers = []
-        if args.csv is not None:
-            observers.append(outputs.enter_context(CsvSink(args.csv)))
-        recorder = None
-        if recording:  # rerun is imported only for a recording (it takes half a second)
-            from .rerun_log import RecordingError, open_recording
+    # SIGTERM ends the run like SIGINT from before the first output file exists
+    previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    try:
+        with contextlib.ExitStack() as outputs:
+            observers = []
+            if args.csv is not None:
+                observers.append(outputs.enter_context(CsvSink(args.csv)))
+            recorder = None
+            if recording:  # rerun is imported only for a recording (it takes half a second)
+                from .rerun_log import RecordingError, open_recording
 
-            try:
-                recorder = outputs.enter_context(open_recording(config, rrd=args.rrd, spawn=args.spawn, connect=args.connect, plant=plant))
-            except RecordingError as exc:
-                raise UsageError(str(exc)) from None
-            observers.append(recorder)
-        previous = signal.signal(signal.SIGTERM, _raise_terminate)
-        try:
+                try:
+                    recorder = outputs.enter_context(open_recording(config, rrd=args.rrd, spawn=args.spawn, connect=args.connect, plant=plant))
+                except RecordingError as exc:
+                    raise UsageError(str(exc)) from None
+                observers.append(recorder)
             result = simulate(config, plant=plant, on_chunk=observers)
             if recorder is not None:
                 recorder.finish(result)  # the rest of the rows, the events, the summary
-        finally:
-            signal.signal(signal.SIGTERM, previous)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(format_summary(result))
     if result.status is ExitStatus.INTERRUPTED:
         return EXIT_INTERRUPTED

@@ -87,7 +87,8 @@ class CsvSink:
     """Chunk observer that streams rows into ``path``: a temporary file beside it until closed.
 
     Use as a context manager around ``simulate(..., on_chunk=sink)``: a normal end (completed,
-    faulted or interrupted run) renames the file into place; an exception removes it.
+    faulted or interrupted run) or an interrupt renames the file into place (it holds whole rows
+    only); any other exception removes it.
     """
 
     def __init__(self, path: Path):
@@ -112,7 +113,7 @@ class CsvSink:
     def __exit__(self, exc_type, exc, tb) -> None:
         assert self._file is not None and self._tmp is not None
         self._file.close()
-        if exc_type is None:
+        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):  # whole rows only: keep them
             publish(self._tmp, self.path)
         else:
             with contextlib.suppress(FileNotFoundError):

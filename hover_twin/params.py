@@ -11,6 +11,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot, so it makes no torque
 ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia about the pivot matters
 SPIN_SERVO_STEPS = 50.0  # ideal motor: spin servo gain kv = 50 J_r / dt (implicit, settles in ~1 step)
 
@@ -223,6 +224,16 @@ class RateParams:
         return int(round(self.physics_hz / self.control_hz))
 
 
+SCENARIO_PRESETS: dict[str, dict] = {
+    # the paper's simulation study (eq. 46) and experiment (Figs. 6-9: a 10 deg step on the other axis, from rest)
+    "pitch": dict(track_axis="pitch", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
+    "roll": dict(track_axis="roll", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
+    "pitch-experiment": dict(track_axis="pitch", step_deg=(10.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
+    "roll-experiment": dict(track_axis="roll", step_deg=(0.0, 10.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
+    "custom": dict(),
+}
+
+
 @dataclass(frozen=True)
 class ScenarioParams:
     """Reference trajectory and initial attitude. Presets fill track_axis and steps."""
@@ -249,17 +260,18 @@ class ScenarioParams:
             raise ParameterError("scenario.track_axis", f"expected roll, pitch, yaw or none, got {self.track_axis!r}")
         if abs(self.initial_euler_deg[1]) >= 89.0:
             raise ParameterError("scenario.initial_euler_deg", "pitch must lie inside (-89, 89) deg (gimbal lock)")
+        preset = SCENARIO_PRESETS.get(self.name)
+        if self.name != "custom" and (self.track_axis, self.step_deg) != (preset["track_axis"], preset["step_deg"]):
+            raise ParameterError(
+                "scenario.name",
+                f"{self.name!r} tracks {preset['track_axis']} with steps {preset['step_deg']}; use ScenarioParams.preset() "
+                "or name = \"custom\" for another axis or steps",
+            )
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "ScenarioParams":
         """A named scenario of the paper; ``overrides`` replace its fields (e.g. initial_euler_deg)."""
-        presets = {
-            "pitch": dict(track_axis="pitch", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
-            "roll": dict(track_axis="roll", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(10.0, 10.0, 10.0)),
-            "pitch-experiment": dict(track_axis="pitch", step_deg=(10.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
-            "roll-experiment": dict(track_axis="roll", step_deg=(0.0, 10.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
-            "custom": dict(),
-        }
+        presets = SCENARIO_PRESETS
         if name not in presets:
             raise ParameterError("scenario.name", f"expected one of {', '.join(SCENARIOS)}, got {name!r}")
         return cls(name=name, **{**presets[name], **overrides})
@@ -287,8 +299,13 @@ class RunConfig:
                     f"initial tilt {tilt:.2f} deg is beyond plant.tilt_limit_deg = {self.plant.tilt_limit_deg:g}",
                 )
         duration_periods = self.scenario.duration * self.rates.control_hz
-        if duration_periods < 1:
+        if duration_periods < 1 - 1e-9:
             raise ParameterError("scenario.duration", f"shorter than one control period ({self.rates.control_dt:g} s)")
+        if abs(duration_periods - round(duration_periods)) > 1e-6 * max(1.0, duration_periods):
+            raise ParameterError(
+                "scenario.duration",
+                f"{self.scenario.duration:g} s is not a whole number of control periods of {self.rates.control_dt:g} s",
+            )
 
     @property
     def input_gain_mismatch(self) -> tuple[float, float, float]:
@@ -302,10 +319,13 @@ class RunConfig:
     def ideal(self) -> "RunConfig":
         """The paper's idealised plant: no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit."""
         return dataclasses.replace(
-            self,
-            plant=dataclasses.replace(
-                self.plant, rotor_inertia=0.0, motor_time_constant=0.0, tilt_limit_deg=math.inf, rotor_reaction=False
-            ),
-            actuator=dataclasses.replace(self.actuator, max_voltage=math.inf),
-            sensor=dataclasses.replace(self.sensor, counts_per_rev=0, noise=0.0),
+            self, **{table: dataclasses.replace(getattr(self, table), **fields) for table, fields in IDEAL_OVERRIDES.items()}
         )
+
+
+# what --ideal changes, by config table; applied before validation by the command line
+IDEAL_OVERRIDES: dict[str, dict] = {
+    "plant": {"rotor_inertia": 0.0, "motor_time_constant": 0.0, "tilt_limit_deg": math.inf, "rotor_reaction": False},
+    "actuator": {"max_voltage": math.inf},
+    "sensor": {"counts_per_rev": 0, "noise": 0.0},
+}

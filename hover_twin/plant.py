@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .params import ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
+from .params import MOVING_MASS_KG, ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
 
 # installed: hover_twin/models (mapped from the repository's models/); from a checkout: ../models
 _PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
@@ -60,7 +60,9 @@ class Plant:
 
 def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> mujoco.MjSpec:
     path = Path(model_path)
-    if path.is_dir() or not path.exists():
+    if path.is_dir():
+        raise ModelError(f"--model: {path} is a directory, not an MJCF file")
+    if not path.exists():
         raise ModelError(f"--model: model file not found: {path}")
     try:
         spec = mujoco.MjSpec.from_file(str(path))
@@ -79,7 +81,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
 
     b, d, kv, l = params.thrust_coef, params.drag_coef, params.voltage_const, params.arm_length
     frame = need("body", "hover")
-    frame.mass = 2.85 - 4 * ROTOR_MASS_KG
+    frame.mass = MOVING_MASS_KG - 4 * ROTOR_MASS_KG
     frame.inertia = list(params.frame_inertia())
     frame.ipos = [0.0, 0.0, 0.0]
     frame.explicitinertial = True
@@ -146,7 +148,7 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
 
     pivot = model.joint("pivot")
     spin_joints = [model.joint(f"spin{i}") for i in range(1, 5)] if params.has_rotors else []
-    return Plant(
+    plant = Plant(
         model=model,
         params=params,
         thrust_actuators=tuple(actuator_id(f"rotor{i}") for i in range(1, 5)),  # type: ignore[arg-type]
@@ -157,6 +159,25 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
         pivot_dof=int(pivot.dofadr[0]),
         frame_body=int(model.body("hover").id),
     )
+    _check_layout(plant, model_path)
+    return plant
+
+
+def _check_layout(plant: Plant, model_path: Path) -> None:
+    """The loop writes ctrl as (V1^2..V4^2, V1..V4) and reads quat_wxyz, omega_B and the rotors by
+    position: a model with other actuators, joints or order would run silently wrong."""
+    model = plant.model
+    expected_nu = 8 if plant.spin_actuators else 4
+    order = plant.thrust_actuators + plant.spin_actuators
+    problems = []
+    if model.nu != expected_nu or order != tuple(range(expected_nu)):
+        problems.append(f"actuators must be rotor1..4 then spin1..4 and nothing else (found {model.nu})")
+    if model.njnt != 1 + len(plant.spin_qpos) or plant.pivot_qpos != 0 or plant.pivot_dof != 0:
+        problems.append("joints must be the pivot ball joint first, then spin1..4 and nothing else")
+    if plant.spin_qpos and (plant.spin_qpos != (4, 5, 6, 7) or plant.spin_dof != (3, 4, 5, 6)):
+        problems.append("spin1..4 must follow the pivot in order")
+    if problems:
+        raise ModelError(f"--model: {model_path} is not laid out as models/hover.xml: {problems[0]}")
 
 
 def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.ndarray:

@@ -243,7 +243,12 @@ class ClosedLoop:
 
     def _flush(self, k0: int, buffers: "_RowBuffers", status: ExitStatus, message: str) -> tuple[int, ExitStatus, str]:
         """Move the complete rows of ``buffers`` (periods k0..) into the table, check them, hand them
-        on; return the new end, status and message."""
+        on; return the new end, status and message. Interrupts wait until all of that is done, so
+        the result and every observer hold the same rows."""
+        with interrupts_deferred():
+            return self._flush_now(k0, buffers, status, message)
+
+    def _flush_now(self, k0: int, buffers: "_RowBuffers", status: ExitStatus, message: str) -> tuple[int, ExitStatus, str]:
         config, dt = self.config, self.config.rates.control_dt
         if not self.keep:
             self.table_start = k0
@@ -274,9 +279,8 @@ class ClosedLoop:
             if self.metrics is not None:
                 self.metrics.update(chunk)
                 chunk.summary = self.metrics.result(k, status)
-            with interrupts_deferred():  # every observer gets the whole chunk, or none does
-                for observer in self.observers:
-                    observer(chunk, k0, k)
+            for observer in self.observers:
+                observer(chunk, k0, k)
         return k, status, message
 
     def _run(self) -> tuple[int, ExitStatus, str]:

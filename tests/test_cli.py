@@ -174,3 +174,21 @@ def test_interrupt_keeps_complete_csv_rows_and_exits_130(tmp_path, sig):
     assert data.shape[0] > 100 and data.shape[1] == len(CSV_COLUMNS)
     np.testing.assert_allclose(np.diff(data[:, 0]), 0.002, atol=1e-9)  # complete, consecutive rows
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_a_model_in_another_layout_is_refused(tmp_path, capsys):
+    text = (ROOT / "models" / "hover.xml").read_text()
+    # the spin servos declared before the thrust actuators: ctrl would go to the wrong motors
+    start, end = text.index('    <general name="spin1"'), text.index("  </actuator>")
+    spin = text[start:end]
+    reordered = text.replace(spin, "").replace("  <actuator>\n", "  <actuator>\n" + spin)
+    bad = tmp_path / "reordered.xml"
+    bad.write_text(reordered)
+    assert main(["run", "--model", str(bad)]) == 2
+    assert "not laid out as models/hover.xml" in capsys.readouterr().err
+    extra = tmp_path / "extra.xml"
+    extra.write_text(text.replace("  </actuator>", '    <motor name="extra" joint="pivot" gear="1 0 0"/>\n  </actuator>'))
+    assert main(["run", "--model", str(extra)]) == 2
+    assert "not laid out" in capsys.readouterr().err
+    assert main(["run", "--model", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err

@@ -1,8 +1,6 @@
 """TOML configuration: defaults, overrides, round trip, and one row per kind of bad input."""
 
 import math
-from pathlib import Path
-
 import pytest
 
 from hover_twin.config import ConfigError, build_config, load_config, read_toml, to_toml
@@ -135,7 +133,16 @@ BAD = [
     ("[scenario]\ninitial_euler_deg = [30.0, 30.0, 0.0]\n", "beyond plant.tilt_limit_deg"),
     ("[scenario]\ninitial_euler_deg = [0.0, 89.5, 0.0]\n", "gimbal lock"),
     ("plant = 3\n", "plant: expected a table"),
+    ("[scenario]\nduration = 0.003\n", "not a whole number of control periods"),
 ]
+
+
+def test_a_scenario_name_cannot_disagree_with_its_axis():
+    from hover_twin.params import ParameterError
+
+    with pytest.raises(ParameterError, match="tracks roll"):
+        ScenarioParams(name="roll")  # the default track_axis is pitch
+    assert ScenarioParams.preset("roll").track_axis == "roll"
 
 
 @pytest.mark.parametrize("text,words", BAD, ids=[w for _, w in BAD])
@@ -164,7 +171,20 @@ def test_sweep_table_is_left_to_the_sweep_command():
     assert build_config({"sweep": {"anything": 1}}) == RunConfig()
 
 
-def test_ideal_tilt_check_uses_no_limit():
+def test_no_tilt_limit_allows_any_start():
     c = build_config({"scenario": {"initial_euler_deg": [30.0, 30.0, 0.0]}, "plant": {"tilt_limit_deg": math.inf}})
     assert c.scenario.initial_euler_deg == (30.0, 30.0, 0.0)
-    assert Path  # keep import used
+
+
+def test_ideal_flag_applies_before_the_tilt_check(capsys):
+    from hover_twin.cli import main
+
+    assert main(["run", "--ideal", "--initial-euler", "40", "40", "0", "--duration", "1"]) == 0
+    assert main(["run", "--initial-euler", "40", "40", "0", "--duration", "1"]) == 2
+    assert "beyond plant.tilt_limit_deg" in capsys.readouterr().err
+
+
+def test_ideal_equals_the_overrides_of_the_flag():
+    from hover_twin.params import IDEAL_OVERRIDES
+
+    assert build_config({k: dict(v) for k, v in IDEAL_OVERRIDES.items()}) == RunConfig().ideal()
