@@ -200,6 +200,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("hover-twin: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except MemoryError:
+        print("hover-twin: error: out of memory (a shorter --duration or fewer runs at once)", file=sys.stderr)
+        return EXIT_FAULT
     except BrokenPipeError:  # output piped into e.g. head: not an error of the run
         sys.stdout = open(os.devnull, "w")
         return EXIT_OK

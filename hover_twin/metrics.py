@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .params import RunConfig
-from .result import ExitStatus, SimResult
+from .result import SimResult
 
 MAX_ERROR_FROM_S = 4.0  # the paper: "effective tracking ... within 4 seconds"
 RMS_ERROR_FROM_S = 10.0
@@ -71,7 +71,7 @@ class MetricsAccumulator:
         self.sat_motor += sat.sum(axis=0)
         self.rows = chunk.first_period + chunk.n
 
-    def result(self, rows: int | None = None, status: ExitStatus | None = None) -> Metrics:
+    def result(self) -> Metrics:
         n = self.rows
         nan, nan3 = math.nan, (math.nan,) * 3
         if self.last_outside < 0:

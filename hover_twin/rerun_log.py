@@ -131,6 +131,7 @@ import rerun.blueprint as rrb
 
 from . import __version__, quat
 from .config import to_toml
+from .metrics import MetricsAccumulator
 from .output import publish
 from .params import RunConfig
 from .simulate import interrupts_deferred
@@ -347,7 +348,7 @@ def summary(result: SimResult, metrics=None, rows: int | None = None) -> dict:
     values: dict = {"hover_twin_version": __version__, "rerun_sdk_version": rr.__version__, "mujoco_version": mujoco.__version__}
     values["status"] = result.status.value
     values["message"] = result.message
-    values["rows"] = rows if rows is not None else getattr(result, "first_period", 0) + result.n
+    values["rows"] = rows if rows is not None else result.first_period + result.n
     for key, value in (metrics if metrics is not None else compute(result)).as_dict().items():
         values[key] = list(value) if isinstance(value, tuple) else value
     return values
@@ -589,7 +590,7 @@ class RecordingSink:
         self.signals: tuple[str, ...] | None = None
         self._constants: dict = {}  # translation columns of fixed joints' bodies, by (entity, rows)
         self.signal_cols: dict = {}
-        self.metrics = _accumulator(config)  # the summary metrics, from the rows as they are sent
+        self.metrics = MetricsAccumulator(config)  # the summary metrics, from the rows as they are sent
         self.events_sent = 0
         self.finished = False
         p, a = config.plant, config.actuator
@@ -616,7 +617,7 @@ class RecordingSink:
                 self.pending[-1] = (k, raw.copy(), q_des.copy())
 
     def _take(self, result: SimResult, k0: int, k1: int) -> None:
-        first = getattr(result, "first_period", 0)
+        first = result.first_period
         k0 = max(k0, first, self.buffered_to)
         k1 = min(k1, first + result.n)
         if k1 <= k0:
@@ -723,7 +724,7 @@ class RecordingSink:
         """Send the rest (rows of ``result`` not seen yet too), the exit status and the summary. Once."""
         if self.finished:
             return
-        self._take(result, 0, getattr(result, "first_period", 0) + result.n)
+        self._take(result, 0, result.first_period + result.n)
         self.flush(result)
         with interrupts_deferred():
             t_end = self.sent * self.dt
@@ -735,21 +736,13 @@ class RecordingSink:
                     columns=rr.TextLog.columns(text=[text], level=[_status_level(result.status)]),
                     strict=True,
                 )
-            metrics = getattr(result, "summary", None)  # a streamed run's running summary
-            if metrics is None and self.metrics is not None and self.metrics.rows == self.sent:
+            metrics = result.summary  # a streamed run's running summary
+            if metrics is None and self.metrics.rows == self.sent:
                 metrics = self.metrics.result()  # else computed from the result's rows
             values = summary(result, metrics, rows=self.sent)
             self.rec.log(META_SUMMARY, rr.TextDocument(summary_markdown(result, values), media_type=rr.MediaType.MARKDOWN), static=True, strict=True)
             self.rec.log(META_SUMMARY, rr.AnyValues(**values), static=True, strict=True)
         self.finished = True
-
-
-def _accumulator(config: RunConfig):
-    try:
-        from .metrics import MetricsAccumulator
-    except ImportError:  # an older metrics module: the summary is computed from the result's rows
-        return None
-    return MetricsAccumulator(config)
 
 
 def _status_level(status: ExitStatus) -> str:

@@ -106,8 +106,13 @@ class SimResult:
 
     @cached_property
     def error_wxyz(self) -> np.ndarray:
-        """True error quaternion q_des^-1 (x) q, (n, 4) [e_s, e_v]."""
-        return quat.error_array(self.quat_wxyz, self.quat_des_wxyz)
+        """True error quaternion q_des^-1 (x) q, (n, 4) [e_s, e_v], signed so that e_s >= 0.
+
+        MuJoCo's qpos may come out as q or -q (the same attitude); the sign is fixed here so that
+        the reported e_v does not flip with it.
+        """
+        e = quat.error_array(self.quat_wxyz, self.quat_des_wxyz)
+        return np.where(e[:, :1] < 0.0, -e, e)
 
     @property
     def e_v(self) -> np.ndarray:

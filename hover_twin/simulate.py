@@ -51,6 +51,7 @@ from .kernel import NonFiniteCommand, fused_period, modular_period
 from .metrics import MetricsAccumulator
 
 OMEGA_MAX_RAD_S = 50.0  # |omega_B| beyond this is no test bed any more: the run diverged
+QUAT_NORM_TOLERANCE = 1e-9  # | |q|^2 - 1 | of MuJoCo's ball joint; it stays at ~1e-15
 PHYSICS_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -191,7 +192,7 @@ class ClosedLoop:
             wall_time_s=wall_time_s,
             events=self.events,
             first_period=k0,
-            summary=self.metrics.result(k1, status) if self.metrics is not None else None,
+            summary=self.metrics.result() if self.metrics is not None else None,
         )  # in a streamed run the summary covers every row so far, not only these
 
     def period_fn(self):
@@ -268,6 +269,13 @@ class ClosedLoop:
             status = ExitStatus.DIVERGED
             speed = np.linalg.norm(omega[beyond[0]])
             message = f"|omega_B| = {speed:.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s at t = {k * dt:.3f} s"
+            self.events[:] = [(t, text) for t, text in self.events if t <= k * dt]  # nothing after the stop
+        norm_error = np.abs(np.einsum("ij,ij->i", self.raw[i0 : k - self.table_start, COL_QUAT], self.raw[i0 : k - self.table_start, COL_QUAT]) - 1.0)
+        bad_norm = np.nonzero(norm_error > QUAT_NORM_TOLERANCE)[0]
+        if bad_norm.size:  # MuJoCo normalises the ball joint every step: this is a broken state
+            k = k0 + int(bad_norm[0])
+            status = ExitStatus.PHYSICS_FAULT
+            message = f"attitude quaternion off unit norm by {norm_error[bad_norm[0]]:.2e} at t = {k * dt:.3f} s"
         self.rows_flushed = k
         sat = self.raw[i0 : k - self.table_start, COL_SAT_MASK]
         if not self.sat_seen and sat.any():
@@ -278,7 +286,7 @@ class ClosedLoop:
             chunk = self.view(k0, k, status, message)
             if self.metrics is not None:
                 self.metrics.update(chunk)
-                chunk.summary = self.metrics.result(k, status)
+                chunk.summary = self.metrics.result()
             for observer in self.observers:
                 observer(chunk, k0, k)
         return k, status, message

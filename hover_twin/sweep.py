@@ -376,6 +376,23 @@ def read_rows(path: Path) -> list[dict]:
 # ---------------------------------------------------------------------------------------------- execution
 
 
+BATCH_MEMORY_BYTES = 1 << 30  # per worker: the batched runner keeps every period of every run of a batch
+
+
+def runs_per_batch(config: RunConfig) -> int:
+    """How many runs of ``config``'s duration fit in one batch's memory budget (ConfigError if none)."""
+    from .result import N_STATE_COLS
+
+    per_run = config.n_periods * (N_STATE_COLS + 16 + 8) * 8  # table, controller signals, inputs
+    fit = BATCH_MEMORY_BYTES // per_run
+    if fit < 1:
+        raise ConfigError(
+            f"scenario.duration: {config.scenario.duration:g} s per run needs {per_run / 2**30:.1f} GB in the batched runner "
+            f"(budget {BATCH_MEMORY_BYTES / 2**30:g} GB per worker); sweep shorter runs, or use hover-twin run for long ones"
+        )
+    return int(fit)
+
+
 def _units(specs: Sequence[RunSpec], workers: int, max_batch: int) -> list[list[RunSpec]]:
     """Batches of runs of one structure, about equal, at least ``workers`` of them when possible."""
     from .batch import group_key
@@ -641,6 +658,8 @@ def run_sweep(
             with interrupts_deferred():
                 write_rows(rows, part_path(out), fmt)
 
+    if todo:
+        max_batch = min(max_batch, runs_per_batch(todo[0].config))
     total_periods = sum(s.config.n_periods for s in todo)
     bar = Progress(total_periods, len(todo), progress)
     start = time.perf_counter()

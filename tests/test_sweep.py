@@ -367,3 +367,24 @@ def test_reproduce_paper_script_writes_report_and_figures(tmp_path):
         assert f"]({png.name})" in report and png.stat().st_size < 200_000
     assert len(list((tmp_path / "recordings").glob("*.rrd"))) == 4
     assert "within 4 s" in report and "**disagrees**" in report  # yaw is slower than the paper says
+
+
+def test_a_sweep_too_long_for_memory_is_bad_input(capsys):
+    from hover_twin.cli import main
+
+    assert main(["sweep", "--duration", "1000000", "--angles", "5", "--scenario", "pitch", "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "GB in the batched runner" in err
+
+
+def test_batches_shrink_to_fit_the_memory_budget():
+    import dataclasses
+
+    from hover_twin.params import RunConfig
+    from hover_twin.sweep import BATCH_MEMORY_BYTES, runs_per_batch
+
+    c = RunConfig()
+    assert runs_per_batch(c) >= 128  # the default 20 s runs: whole default batches
+    long = dataclasses.replace(c, scenario=dataclasses.replace(c.scenario, duration=2000.0))
+    fit = runs_per_batch(long)
+    assert 1 <= fit < 128 and fit * long.n_periods * 48 * 8 <= BATCH_MEMORY_BYTES
