@@ -737,7 +737,7 @@ class RecordingSink:
                     strict=True,
                 )
             metrics = result.summary  # a streamed run's running summary
-            if metrics is None and self.metrics.rows == self.sent:
+            if metrics is None and self.metrics is not None and self.metrics.rows == self.sent:
                 metrics = self.metrics.result()  # else computed from the result's rows
             values = summary(result, metrics, rows=self.sent)
             self.rec.log(META_SUMMARY, rr.TextDocument(summary_markdown(result, values), media_type=rr.MediaType.MARKDOWN), static=True, strict=True)
