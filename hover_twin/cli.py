@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import signal
 import sys
@@ -16,6 +15,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import __version__
+from .cli_common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, finite_float, raise_terminate, whole_number
 from .config import ConfigError, load_config
 from .metrics import compute
 from .output import CsvSink, OutputError, check_writable
@@ -23,7 +23,6 @@ from .params import IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from .plant import ModelError
 from .result import ExitStatus, SimResult
 
-EXIT_OK, EXIT_USAGE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 3, 130
 
 
 class UsageError(Exception):
@@ -35,26 +34,6 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hover-twin", description="Digital twin of the Quanser 3 DOF Hover with the paper's controller.")
     parser.add_argument("--version", action="version", version=f"hover-twin {__version__}")
@@ -63,9 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="one closed-loop run; prints a summary of the tracking metrics")
     run.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file (every key optional)")
     run.add_argument("--scenario", choices=SCENARIOS, help="pitch (default), roll, pitch-experiment, roll-experiment, custom")
-    run.add_argument("--initial-euler", nargs=3, type=_finite_float, metavar=("R", "P", "Y"), help="initial roll pitch yaw, deg")
-    run.add_argument("--duration", type=_finite_float, metavar="S", help="simulated time, s")
-    run.add_argument("--seed", type=_seed, metavar="N", help="seed of the measurement noise")
+    run.add_argument("--initial-euler", nargs=3, type=finite_float, metavar=("R", "P", "Y"), help="initial roll pitch yaw, deg")
+    run.add_argument("--duration", type=finite_float, metavar="S", help="simulated time, s")
+    run.add_argument("--seed", type=whole_number(0), metavar="N", help="seed of the measurement noise")
     run.add_argument("--ideal", action="store_true", help="no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit")
     run.add_argument("--csv", type=Path, metavar="PATH", help="write one row per control period")
     run.add_argument("--model", type=Path, metavar="FILE.xml", help="MJCF of the test bed (default: the packaged models/hover.xml)")
@@ -123,14 +102,6 @@ def format_summary(result: SimResult) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-class _Terminate(KeyboardInterrupt):
-    """SIGTERM, handled like SIGINT: stop the run, keep what was simulated."""
-
-
-def _raise_terminate(signum, frame):
-    raise _Terminate()
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.csv is not None:
@@ -152,7 +123,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running
     # SIGTERM ends the run like SIGINT from before the first output file exists
-    previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    previous = signal.signal(signal.SIGTERM, raise_terminate)
     try:
         with contextlib.ExitStack() as outputs:
             observers = []

@@ -8,38 +8,14 @@ finished run is kept in ``PATH.part``; ``--resume`` continues).
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import sys
 from pathlib import Path
 from typing import Any
 
+from .cli_common import EXIT_INTERRUPTED, EXIT_OK, positive_float, raise_terminate, whole_number
 from .params import SCENARIOS
 
-EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED = 0, 2, 130
-
-
-def _count(low: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {text!r}")
-        return value
-
-    return parse
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -49,20 +25,20 @@ def register(subparsers) -> None:
     sw.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="roll = pitch = yaw (default) or every combination")
     sw.add_argument("--angles", default="5:25:5", metavar="START:STOP:STEP", help="initial angles in deg (default 5:25:5), or A,B,C")
     sw.add_argument("--scenario", action="append", choices=SCENARIOS, help="repeatable; default pitch and roll")
-    sw.add_argument("--samples", type=_count(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
-    sw.add_argument("--duration", type=_positive_float, metavar="S", help="simulated time per run, s")
+    sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
+    sw.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run, s")
     sw.add_argument("--out", type=Path, metavar="PATH", help="output table, .parquet or .csv")
     sw.add_argument("--resume", action="store_true", help="continue PATH.part (or PATH) without redoing its runs")
-    sw.add_argument("--workers", type=_count(0), default=0, metavar="N", help="worker processes (default 0: one per core; 1: no workers)")
-    sw.add_argument("--batch-size", type=_count(1), default=128, metavar="N", help="runs advanced together per batch (default 128)")
+    sw.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="worker processes (default 0: one per core; 1: no workers)")
+    sw.add_argument("--batch-size", type=whole_number(1), default=128, metavar="N", help="runs advanced together per batch (default 128)")
     sw.set_defaults(func=cmd_sweep)
 
     cg = subparsers.add_parser("check-gains", help="the gain condition (43) and Assumption 2, analysed and tried on the plant")
     cg.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file (gains, estimates, plant)")
     cg.add_argument("--no-sweep", action="store_true", help="the analysis only, without the B scale sweep")
     cg.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="family for the B scale sweep (default diagonal)")
-    cg.add_argument("--duration", type=_positive_float, metavar="S", help="simulated time per run of the B scale sweep, s")
-    cg.add_argument("--workers", type=_count(0), default=0, metavar="N", help="worker processes (default 0: one per core)")
+    cg.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run of the B scale sweep, s")
+    cg.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="worker processes (default 0: one per core)")
     cg.set_defaults(func=cmd_check_gains)
 
 
@@ -76,14 +52,6 @@ def _load(args) -> tuple[Any, dict]:
     return build_config(doc, overrides), doc
 
 
-class _Terminate(KeyboardInterrupt):
-    """SIGTERM, handled like SIGINT."""
-
-
-def _raise_terminate(signum, frame):
-    raise _Terminate()
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import part_path, parse_angles, run_sweep, summarize, sweep_settings
 
@@ -95,7 +63,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from .output import OutputError
 
         raise OutputError("--resume: needs --out PATH")
-    previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    previous = signal.signal(signal.SIGTERM, raise_terminate)
     try:
         outcome = run_sweep(
             config,
@@ -141,7 +109,7 @@ def cmd_check_gains(args: argparse.Namespace) -> int:
         f"empirical: the paper's family ({family}, pitch and roll) with the true B (b and d) scaled; a factor passes when "
         f"every run completes with its error angle below {CONVERGED_DEG:g} deg over the last {100 * TAIL_FRACTION:g} % of the run"
     )
-    previous = signal.signal(signal.SIGTERM, _raise_terminate)
+    previous = signal.signal(signal.SIGTERM, raise_terminate)
     try:
         result = scale_sweep(config, ics=args.ics, workers=args.workers)
     finally:
