@@ -132,10 +132,10 @@ class BatchRun:
         self.names = tuple(ctls[0].signal_names)
         self.ncols = N_STATE_COLS + len(self.names)
         # per-run constants as (nsim,) arrays: an elementwise op on them equals the scalar op
-        self.gain = [_col([c._gain[i] for c in ctls]) for i in range(3)]
-        self.c = [_col([c._c[i] for c in ctls]) for i in range(3)]
-        self.zoh = [[_col([c._zoh[ax][j] for c in ctls]) for j in range(6)] for ax in range(3)]
-        self.bumpless = np.array([c._bumpless for c in ctls])
+        self.gain = [_col([c.law_gain[i] for c in ctls]) for i in range(3)]
+        self.c = [_col([c.error_gain[i] for c in ctls]) for i in range(3)]
+        self.zoh = [[_col([c.zoh[ax][j] for c in ctls]) for j in range(6)] for ax in range(3)]
+        self.bumpless = np.array([c.bumpless for c in ctls])
         self.vb_sq = _col([float(c.actuator.bias_voltage) ** 2 for c in configs])
         self.vmax = _col([float(c.actuator.max_voltage) for c in configs])
         counts = c0.sensor.counts_per_rev

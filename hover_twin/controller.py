@@ -83,15 +83,16 @@ class QuaternionFilterController:
         self.estimates = estimates
         self.control_dt = control_dt
         b_hat = estimates.input_gain
-        self._gain = tuple(k / bh for k, bh in zip(gains.k, b_hat))  # B_hat^-1 k (diagonal)
-        self._c = tuple(2.0 * (k + a) for k, a in zip(gains.k, gains.alpha))  # e_f = p - c e_v
+        # the coefficients, also read by the fused and the batched kernels
+        self.law_gain = tuple(k / bh for k, bh in zip(gains.k, b_hat))  # B_hat^-1 k (diagonal): u = law_gain e_f
+        self.error_gain = tuple(2.0 * (k + a) for k, a in zip(gains.k, gains.alpha))  # e_f = p - error_gain e_v
         mats = [zoh_filter(k, a, control_dt) for k, a in zip(gains.k, gains.alpha)]
         # per axis: (a11, a12, a21, a22, b1, b2) as plain floats for the per-period loop
-        self._zoh = tuple(
+        self.zoh = tuple(
             (float(ad[0, 0]), float(ad[0, 1]), float(ad[1, 0]), float(ad[1, 1]), float(bd[0]), float(bd[1]))
             for ad, bd in mats
         )
-        self._bumpless = gains.filter_init == "bumpless"
+        self.bumpless = gains.filter_init == "bumpless"
         self.reset()
 
     def reset(self) -> None:
@@ -107,19 +108,19 @@ class QuaternionFilterController:
         e1 = ds * qx - qs * dx + (qy * dz - qz * dy)
         e2 = ds * qy - qs * dy + (qz * dx - qx * dz)
         e3 = ds * qz - qs * dz + (qx * dy - qy * dx)
-        c1, c2, c3 = self._c
+        c1, c2, c3 = self.error_gain
         p, eta = self.p, self.eta
         if not self._started:
             self._started = True
-            if self._bumpless:
+            if self.bumpless:
                 p[0], p[1], p[2] = c1 * e1, c2 * e2, c3 * e3
         p1, p2, p3 = p
         h1, h2, h3 = eta
         f1 = p1 - c1 * e1
         f2 = p2 - c2 * e2
         f3 = p3 - c3 * e3
-        g1, g2, g3 = self._gain
-        (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = self._zoh
+        g1, g2, g3 = self.law_gain
+        (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = self.zoh
         p[0] = a11 * p1 + a12 * h1 + b1 * e1
         eta[0] = a21 * p1 + a22 * h1 + b2 * e1
         p[1] = c11 * p2 + c12 * h2 + d1 * e2

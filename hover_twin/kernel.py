@@ -88,10 +88,10 @@ def fused_period(
     cos_half, sin_half = _half_angle_tables(sensor_params.counts_per_rev) if table else ((), ())
     vb_sq = float(actuator.bias_voltage) ** 2
     vmax = float(actuator.max_voltage)
-    g1, g2, g3 = controller._gain
-    c1, c2, c3 = controller._c
-    (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = controller._zoh
-    bumpless = controller._bumpless
+    g1, g2, g3 = controller.law_gain
+    c1, c2, c3 = controller.error_gain
+    (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = controller.zoh
+    bumpless = controller.bumpless
     atan2, asin, cos, sin, floor, sqrt = math.atan2, math.asin, math.cos, math.sin, math.floor, math.sqrt
     # filter state (p, eta), previous measured quat_wxyz, first-sample flags: closure cells, which
     # Python reads and writes about as fast as locals
