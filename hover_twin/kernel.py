@@ -93,14 +93,14 @@ def fused_period(
     (a11, a12, a21, a22, b1, b2), (c11, c12, c21, c22, d1, d2), (s11, s12, s21, s22, t1, t2) = controller.zoh
     bumpless = controller.bumpless
     atan2, asin, cos, sin, floor, sqrt = math.atan2, math.asin, math.cos, math.sin, math.floor, math.sqrt
-    # filter state (p, eta), previous measured quat_wxyz, first-sample flags: closure cells, which
-    # Python reads and writes about as fast as locals
+    # filter state (p, eta), previous measured quat_wxyz (the identity first: the rule w >= 0), and
+    # whether the controller has started: closure cells, which Python uses about as fast as locals
     p1 = p2 = p3 = h1 = h2 = h3 = 0.0
     pw, px, py, pz = 1.0, 0.0, 0.0, 0.0
-    first_sample = ctl_first = True
+    ctl_first = True
 
     def period(w, x, y, z, noise, q_des):
-        nonlocal p1, p2, p3, h1, h2, h3, pw, px, py, pz, first_sample, ctl_first
+        nonlocal p1, p2, p3, h1, h2, h3, pw, px, py, pz, ctl_first
         # sensor: gimbal angles, encoder counts, quaternion (as GimbalSensor.measure)
         s_ = 2.0 * (w * y - z * x)
         s_ = 1.0 if s_ > 1.0 else (-1.0 if s_ < -1.0 else s_)
@@ -136,11 +136,7 @@ def fused_period(
         my *= n2
         mz *= n3
         inv = 1.0 / sqrt(mw * mw + mx * mx + my * my + mz * mz)
-        if first_sample:
-            first_sample = False
-            if mw < 0.0:
-                inv = -inv
-        elif mw * pw + mx * px + my * py + mz * pz < 0.0:
+        if mw * pw + mx * px + my * py + mz * pz < 0.0:
             inv = -inv
         qs = pw = mw * inv
         qx = px = mx * inv

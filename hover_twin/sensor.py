@@ -41,12 +41,11 @@ class GimbalSensor:
     def __init__(self, params: SensorParams):
         self.params = params
         self.resolution_rad = encoder_resolution(params.counts_per_rev)
-        self._prev = (1.0, 0.0, 0.0, 0.0)
-        self._first = True
+        self.reset()
 
     def reset(self) -> None:
+        # continuity with the identity on the first sample is the rule w >= 0
         self._prev = (1.0, 0.0, 0.0, 0.0)
-        self._first = True
 
     def angles(self, w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
         """Encoder readings (roll, pitch, yaw) in radians of the true attitude."""
@@ -70,11 +69,7 @@ class GimbalSensor:
         mz *= n3
         inv = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
         pw, px, py, pz = self._prev
-        if self._first:
-            self._first = False
-            if mw < 0.0:
-                inv = -inv
-        elif mw * pw + mx * px + my * py + mz * pz < 0.0:
+        if mw * pw + mx * px + my * py + mz * pz < 0.0:
             inv = -inv
         q = (mw * inv, mx * inv, my * inv, mz * inv)
         self._prev = q
