@@ -179,7 +179,7 @@ class ClosedLoop:
         self.data.qpos[plant.pivot_qpos : plant.pivot_qpos + 4] = initial_quat(config)
         mujoco.mj_forward(plant.model, self.data)
 
-    def view(self, k0: int, k1: int, status: ExitStatus, message: str, wall_time_s: float = 0.0) -> SimResult:
+    def view(self, k0: int, k1: int, status: ExitStatus, message: str, wall_time_s: float = 0.0, summary=None) -> SimResult:
         """Rows k0..k1-1 of the run as a result (they must be in the table)."""
         i0, i1 = k0 - self.table_start, k1 - self.table_start
         return SimResult(
@@ -192,8 +192,8 @@ class ClosedLoop:
             wall_time_s=wall_time_s,
             events=self.events,
             first_period=k0,
-            summary=self.metrics.result() if self.metrics is not None else None,
-        )  # in a streamed run the summary covers every row so far, not only these
+            summary=summary,  # in a streamed run: the metrics over every row so far, not only these
+        )
 
     def period_fn(self):
         """The fused kernel for the paper's controller, the modular composition for any other; both
@@ -232,7 +232,8 @@ class ClosedLoop:
                 gc.enable()
         if message:
             self.events.append((rows * self.config.rates.control_dt, f"{status.value}: {message}"))
-        return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start)
+        summary = self.metrics.result() if self.metrics is not None else None
+        return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start, summary)
 
     def _warning_text(self) -> str:
         counts = ", ".join(physics_warnings(self.data)) or "no warning counted"

@@ -74,10 +74,12 @@ def test_measured_quaternion_is_noisy_and_quantised_but_close():
     np.testing.assert_array_less(np.abs(ideal.euler_meas_deg - ideal.euler_deg), 0.5 * res_deg + 1e-9)
 
 
-class NaNAfter(QuaternionFilterController):
-    """The paper's controller until t_fault, then NaN: exercises the generic interface too."""
+class CommandAfter(QuaternionFilterController):
+    """The paper's controller for ``fault_period`` periods, then ``u`` replaced by ``bad_u``:
+    exercises the generic controller interface too."""
 
     fault_period = 700
+    bad_u: tuple = (math.nan,)
 
     def reset(self):
         super().reset()
@@ -86,7 +88,11 @@ class NaNAfter(QuaternionFilterController):
     def step(self, q, qd):
         self.count += 1
         out = super().step(q, qd)
-        return out if self.count <= self.fault_period else (math.nan,) + out[1:]
+        return out if self.count <= self.fault_period else self.bad_u + out[len(self.bad_u) :]
+
+
+class NaNAfter(CommandAfter):
+    """NaN in u1 after 700 periods."""
 
 
 def test_non_finite_command_is_a_controller_fault_and_keeps_earlier_rows():
@@ -187,17 +193,11 @@ def test_tilt_limit_holds_during_a_run_that_would_exceed_it():
     assert tilt_free.max() > 42.0
 
 
-class Huge(QuaternionFilterController):
-    """Finite but absurd commands after a while: MuJoCo's accelerations blow up."""
+class Huge(CommandAfter):
+    """Finite but absurd commands after 300 periods: MuJoCo would see ctrl beyond its range."""
 
-    def reset(self):
-        super().reset()
-        self.count = 0
-
-    def step(self, q, qd):
-        self.count += 1
-        out = super().step(q, qd)
-        return out if self.count <= 300 else (1e300, -1e300, 1e300) + out[3:]
+    fault_period = 300
+    bad_u = (1e300, -1e300, 1e300)
 
 
 def test_command_beyond_mujocos_range_is_caught_before_mujoco_sees_it(tmp_path, monkeypatch):
