@@ -1,7 +1,8 @@
 """TOML configuration: every key optional, unknown keys are errors, command-line values override.
 
-The schema is the set of fields of the dataclasses in :mod:`hover_twin.params`; each table maps to
-one of them. Errors are :class:`ConfigError` with a message that names the key and what was
+The schema is the set of fields of the dataclasses in :mod:`hover_twin.params`, with their
+annotated types; each table maps to one of them (``[sweep]`` to :class:`hover_twin.sweep.SweepSettings`).
+Errors are :class:`ConfigError` with a message that names the key and what was
 expected, ready to print as one line.
 """
 
@@ -10,13 +11,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+import typing
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 from .params import (
     ActuatorParams,
+    ControllerParams,
     EstimateParams,
     Gains,
+    LqrParams,
     ParameterError,
     PlantParams,
     RateParams,
@@ -33,13 +38,11 @@ TABLES: dict[str, type] = {
     "sensor": SensorParams,
     "rates": RateParams,
     "scenario": ScenarioParams,
+    "controller": ControllerParams,
+    "lqr": LqrParams,
 }
 EXTRA_TABLES = ("sweep",)  # read by other commands; accepted here so one file serves all
 CUSTOM_ONLY = ("track_axis", "step_deg")
-VECTOR_KEYS = {"inertia", "alpha", "k", "initial_euler_deg", "step_deg"}
-INT_KEYS = {"counts_per_rev", "seed"}
-BOOL_KEYS = {"rotor_reaction"}
-STR_KEYS = {"filter_init", "name", "track_axis"}
 
 
 class ConfigError(ValueError):
@@ -52,31 +55,52 @@ def _type_name(value: Any) -> str:
     )
 
 
-def _check_type(key: str, field: str, value: Any) -> Any:
-    where = f"{key}.{field}"
-    if field in VECTOR_KEYS:
-        if not isinstance(value, list) or len(value) != 3:
+@lru_cache(maxsize=None)
+def field_types(cls: type) -> dict[str, Any]:
+    """The annotated type of every field of a parameter dataclass: the schema of its table."""
+    return typing.get_type_hints(cls)
+
+
+def check_value(where: str, kind: Any, value: Any) -> Any:
+    """A TOML value checked against a field type (float, int, bool, str or a tuple of floats), as the dataclass wants it."""
+    if typing.get_origin(kind) is tuple:
+        args = typing.get_args(kind)
+        n = None if args[-1] is Ellipsis else len(args)
+        if not isinstance(value, list) or (n is not None and len(value) != n):
             got = f"a list of {len(value)}" if isinstance(value, list) else _type_name(value)
-            raise ConfigError(f"{where}: expected a list of 3 numbers, got {got}")
+            raise ConfigError(f"{where}: expected a list of {n if n is not None else 'some'} numbers, got {got}")
         for i, v in enumerate(value):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{where}[{i}]: expected a number, got {_type_name(v)}")
         return tuple(float(v) for v in value)
-    if field in INT_KEYS:
+    if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {_type_name(value)}")
         return value
-    if field in BOOL_KEYS:
+    if kind is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true or false, got {_type_name(value)}")
         return value
-    if field in STR_KEYS:
+    if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {_type_name(value)}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where}: expected a number, got {_type_name(value)}")
     return float(value)
+
+
+def check_table(name: str, cls: type, table: Any) -> dict[str, Any]:
+    """The keys of one table, each checked against its field; unknown keys are errors."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{name}: expected a table [{name}], got {_type_name(table)}")
+    types_ = field_types(cls)
+    checked = {}
+    for key, value in table.items():
+        if key not in types_:
+            raise ConfigError(f"unknown key {name}.{key}; expected one of {', '.join(sorted(types_))}")
+        checked[key] = check_value(f"{name}.{key}", types_[key], value)
+    return checked
 
 
 def read_toml(path: Path) -> dict:
@@ -103,15 +127,7 @@ def _table_values(doc: dict) -> dict[str, dict[str, Any]]:
             continue
         if key not in TABLES:
             raise ConfigError(f"unknown table [{key}]; expected one of {', '.join(list(TABLES) + list(EXTRA_TABLES))}")
-        if not isinstance(table, dict):
-            raise ConfigError(f"{key}: expected a table [{key}], got {_type_name(table)}")
-        fields = {f.name for f in dataclasses.fields(TABLES[key])}
-        checked = {}
-        for field, value in table.items():
-            if field not in fields:
-                raise ConfigError(f"unknown key {key}.{field}; expected one of {', '.join(sorted(fields))}")
-            checked[field] = _check_type(key, field, value)
-        values[key] = checked
+        values[key] = check_table(key, TABLES[key], table)
     return values
 
 

@@ -42,9 +42,9 @@ def _finite_nonneg(key: str, value: float) -> None:
         raise ParameterError(key, f"expected a finite number >= 0, got {value!r}")
 
 
-def _vector3(key: str, value, *, positive: bool) -> tuple[float, float, float]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:
-        raise ParameterError(key, f"expected a list of 3 numbers, got {value!r}")
+def _vector(key: str, value, n: int, *, positive: bool) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
+        raise ParameterError(key, f"expected a list of {n} numbers, got {value!r}")
     out = []
     for i, v in enumerate(value):
         if positive:
@@ -52,7 +52,11 @@ def _vector3(key: str, value, *, positive: bool) -> tuple[float, float, float]:
         elif not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
             raise ParameterError(f"{key}[{i}]", f"expected a finite number, got {v!r}")
         out.append(float(v))
-    return (out[0], out[1], out[2])
+    return tuple(out)
+
+
+def _vector3(key: str, value, *, positive: bool) -> tuple[float, float, float]:
+    return _vector(key, value, 3, positive=positive)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -278,6 +282,55 @@ class ScenarioParams:
 
 
 @dataclass(frozen=True)
+class LqrParams:
+    """Quanser's model constants, weights and rate filter (setup_lab_hover.m defaults)."""
+
+    kf: float = 0.1188  # thrust per motor voltage, N/V
+    kt: float = 0.0036  # reaction torque per motor voltage, N m/V
+    arm_length: float = 7.75 * 0.0254  # L, pivot to motor, m
+    jm: float = 1.91e-6  # motor rotor inertia, kg m^2
+    mass: float = 2.85  # moving mass, kg (four equal shares at the motors)
+    q_diag: tuple[float, ...] = (500.0, 350.0, 350.0, 20.0, 20.0, 20.0)  # yaw, pitch, roll, rates
+    r_diag: tuple[float, ...] = (0.01, 0.01, 0.01, 0.01)  # front, back, left, right
+    bias_voltage: float = 12.0  # V_bias, V (Quanser's lab script)
+    filter_cutoff_hz: float = 20.0
+    filter_damping: float = 0.6
+
+    def __post_init__(self):
+        for key in ("kf", "kt", "arm_length", "mass", "filter_cutoff_hz", "filter_damping"):
+            _finite_positive(f"lqr.{key}", getattr(self, key))
+        for key in ("jm", "bias_voltage"):
+            _finite_nonneg(f"lqr.{key}", getattr(self, key))
+        # tuples of floats also keep the dataclass hashable for the gain cache
+        object.__setattr__(self, "q_diag", _vector("lqr.q_diag", self.q_diag, 6, positive=True))
+        object.__setattr__(self, "r_diag", _vector("lqr.r_diag", self.r_diag, 4, positive=True))
+
+    @property
+    def jeq(self) -> float:
+        """Inertia of one motor's share about the pivot, kg m^2."""
+        return self.jm + self.mass / 4 * self.arm_length**2
+
+    @property
+    def inertia(self) -> tuple[float, float, float]:
+        """(J_yaw, J_pitch, J_roll), kg m^2."""
+        return (4 * self.jeq, 2 * self.jeq, 2 * self.jeq)
+
+
+CONTROLLERS = ("paper", "lqr")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Which controller runs: the paper's law or Quanser's LQR (its parameters in ``[lqr]``)."""
+
+    name: str = "paper"
+
+    def __post_init__(self):
+        if self.name not in CONTROLLERS:
+            raise ParameterError("controller.name", f"expected one of {', '.join(CONTROLLERS)}, got {self.name!r}")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything one closed-loop run needs."""
 
@@ -288,6 +341,8 @@ class RunConfig:
     sensor: SensorParams = field(default_factory=SensorParams)
     rates: RateParams = field(default_factory=RateParams)
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    lqr: LqrParams = field(default_factory=LqrParams)
 
     def __post_init__(self):
         if self.plant.tilt_limited:

@@ -1,8 +1,9 @@
 """Unit quaternions, scalar first: ``quat_wxyz`` = [w, x, y, z], Hamilton product, rotating B into W.
 
 Euler angles are the test bed's gimbal angles, intrinsic Z-Y-X:
-q = q_z(yaw) (x) q_y(pitch) (x) q_x(roll). Scalar functions take and return plain floats (they
-run in the per-period loop); the ``*_array`` variants work on (N, 4) / (N, 3) arrays.
+q = q_z(yaw) (x) q_y(pitch) (x) q_x(roll). The scalar functions are compiled (numba): the
+per-period core calls them, and so can Python (tuples or arrays of 4 in, tuples out); the
+``*_array`` variants work on (N, 4) / (N, 3) arrays of recorded results.
 """
 
 from __future__ import annotations
@@ -10,8 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
+@njit(cache=True)
 def from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) of Z-Y-X Euler angles in radians."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
@@ -25,6 +28,7 @@ def from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, flo
     )
 
 
+@njit(cache=True)
 def to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """Z-Y-X Euler angles (roll, pitch, yaw) in radians of a unit quaternion; yaw in (-pi, pi]."""
     s = 2.0 * (w * y - z * x)
@@ -36,10 +40,11 @@ def to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, floa
     )
 
 
+@njit(cache=True)
 def multiply(a, b) -> tuple[float, float, float, float]:
     """Hamilton product a (x) b of two (w, x, y, z) quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
     return (
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
@@ -48,10 +53,11 @@ def multiply(a, b) -> tuple[float, float, float, float]:
     )
 
 
+@njit(cache=True)
 def error(q, q_des) -> tuple[float, float, float, float]:
     """Error quaternion e = q_des^-1 (x) q (eq. 9-16) as (e_s, e_v1, e_v2, e_v3)."""
-    qs, qx, qy, qz = q
-    ds, dx, dy, dz = q_des
+    qs, qx, qy, qz = q[0], q[1], q[2], q[3]
+    ds, dx, dy, dz = q_des[0], q_des[1], q_des[2], q_des[3]
     return (
         qs * ds + qx * dx + qy * dy + qz * dz,
         ds * qx - qs * dx + (qy * dz - qz * dy),

@@ -395,7 +395,7 @@ def runs_per_batch(config: RunConfig) -> int:
 
 def _units(specs: Sequence[RunSpec], workers: int, max_batch: int) -> list[list[RunSpec]]:
     """Batches of runs of one structure, about equal, at least ``workers`` of them when possible."""
-    from .batch import group_key
+    from .core.batch import group_key
 
     groups: dict[tuple, list[RunSpec]] = {}
     for s in specs:
@@ -409,31 +409,14 @@ def _units(specs: Sequence[RunSpec], workers: int, max_batch: int) -> list[list[
     return units
 
 
-_progress_queue = None
-
-
-def _worker_init(queue) -> None:
-    global _progress_queue
-    _progress_queue = queue
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it terminates the pool
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def run_unit(specs: Sequence[RunSpec], hash_: str, nthread: int = 1, progress: Callable[[int], None] | None = None) -> list[dict]:
-    """Rows of one batch of runs (in a worker or in process)."""
-    from .batch import BatchRun
+def run_unit(specs: Sequence[RunSpec], hash_: str, nthread: int = 0, progress: Callable[[int], None] | None = None) -> list[dict]:
+    """Rows of one batch of runs, advanced together in ``nthread`` threads (0: one per core)."""
+    from .core.batch import BatchRun
 
     n_runs = len(specs)
     report = (lambda periods: progress(periods * n_runs)) if progress is not None else None
     results = BatchRun([s.config for s in specs], nthread=nthread).run(report, copy=False)
     return [result_row(s, r, hash_) for s, r in zip(specs, results)]
-
-
-def _run_unit_in_worker(args) -> list[dict]:
-    specs, hash_, nthread = args
-    queue = _progress_queue
-    report = (lambda n: queue.put(n)) if queue is not None else None
-    return run_unit(specs, hash_, nthread, report)
 
 
 class Progress:
@@ -472,71 +455,24 @@ def execute(
     hash_: str,
     *,
     workers: int = 0,
-    nthread: int = 1,
     max_batch: int = 128,
     on_rows: Callable[[list[dict]], None] | None = None,
     progress: Progress | None = None,
 ) -> list[dict]:
-    """Run ``specs``; ``on_rows`` sees the rows of every finished batch (to write them out).
-
-    ``workers`` = 0: one process per core; 1: in this process. A KeyboardInterrupt (SIGINT, or
-    SIGTERM turned into one by the caller) stops the workers; the rows reported so far stand.
+    """Run ``specs`` in batches on ``workers`` threads (0: one per core); ``on_rows`` sees the rows
+    of every finished batch (to write them out). A KeyboardInterrupt (SIGINT, or SIGTERM turned
+    into one by the caller) stops it after the current chunk of periods; the rows reported so far stand.
     """
-    workers = workers or os.cpu_count() or 1
-    units = _units(specs, workers, max_batch)
+    threads = workers or os.cpu_count() or 1
     rows: list[dict] = []
-
-    def finished(unit_rows: list[dict]) -> None:
+    report = (lambda n: progress.add(periods=n)) if progress is not None else None
+    for unit in _units(specs, 1, max_batch):
+        unit_rows = run_unit(unit, hash_, threads, report)
         rows.extend(unit_rows)
         if progress is not None:
             progress.add(runs=len(unit_rows))
         if on_rows is not None:
             on_rows(unit_rows)
-
-    if workers == 1 or len(units) == 1:
-        report = (lambda n: progress.add(periods=n)) if progress is not None else None
-        for unit in units:
-            finished(run_unit(unit, hash_, nthread, report))
-        return rows
-
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    # workers put periods done; only this process reads (a worker killed by terminate() cannot
-    # leave a lock held that this process would need: it never writes to the queue)
-    queue = ctx.Queue() if progress is not None else None
-    pool = ctx.Pool(min(workers, len(units)), initializer=_worker_init, initargs=(queue,))
-    stop = threading.Event()
-    reader = None
-    if queue is not None:
-
-        def read_progress():
-            import queue as queue_module
-
-            while not stop.is_set():
-                try:
-                    n = queue.get(timeout=0.1)
-                except (queue_module.Empty, OSError, EOFError, ValueError):
-                    continue
-                progress.add(periods=n)
-
-        reader = threading.Thread(target=read_progress, daemon=True)
-        reader.start()
-    try:
-        for unit_rows in pool.imap_unordered(_run_unit_in_worker, [(u, hash_, nthread) for u in units]):
-            finished(unit_rows)
-        pool.close()
-        pool.join()
-    except BaseException:
-        pool.terminate()
-        pool.join()
-        raise
-    finally:
-        stop.set()
-        if reader is not None:
-            reader.join(timeout=1.0)
-        if queue is not None:
-            queue.close()
-            queue.cancel_join_thread()
     return rows
 
 
@@ -617,7 +553,6 @@ def run_sweep(
     out: Path | None = None,
     resume: bool = False,
     workers: int = 0,
-    nthread: int = 1,
     max_batch: int = 128,
     progress: bool = False,
 ) -> SweepOutcome:
@@ -628,7 +563,7 @@ def run_sweep(
     file is complete, so an interrupt never costs a finished row.
     """
     from .output import OutputError, check_writable
-    from .simulate import interrupts_deferred
+    from .signals import interrupts_deferred
 
     specs = plan(base, settings, ics=ics, angles=angles, scenarios=scenarios)
     hash_ = plan_hash(base, settings, ics, angles, scenarios)
@@ -670,7 +605,7 @@ def run_sweep(
             from .simulate import cached_plant
 
             cached_plant(todo[0].config.plant, todo[0].config.rates)
-            execute(todo, hash_, workers=workers, nthread=nthread, max_batch=max_batch, on_rows=on_rows, progress=bar)
+            execute(todo, hash_, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar)
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hover_twin.batch import run_batch  # noqa: E402
+from hover_twin.core.batch import run_batch  # noqa: E402
 from hover_twin.gains import analyse, scale_sweep  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
 from hover_twin.params import RunConfig, ScenarioParams  # noqa: E402

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from hover_twin.batch import BatchRun, group_key, run_batch
+from hover_twin.core.batch import BatchRun, group_key, run_batch
 from hover_twin.metrics import compute
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import ExitStatus
@@ -124,26 +124,3 @@ def test_structures_must_not_mix_in_one_batch():
     base = _cfg("pitch", 10.0, 1.0)
     with pytest.raises(ValueError):
         BatchRun([base, dataclasses.replace(base, plant=dataclasses.replace(base.plant, rotor_inertia=0.0))])
-
-
-def test_numpy_angles_give_math_counts_away_from_boundaries():
-    # the premise of the batched sensor: where numpy's atan2/asin differ from math's in the last
-    # bits, the encoder count is the same unless the angle is within NEAR_COUNT of a boundary
-    from hover_twin.batch import NEAR_COUNT
-    from hover_twin.sensor import encoder_resolution
-
-    res = encoder_resolution(8192)
-    rng = np.random.default_rng(4)
-    q = rng.standard_normal((200_000, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    num, den = 2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)
-    s = np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0)
-    for fast, exact in (
-        (np.arctan2(num, den), np.array(list(map(math.atan2, num.tolist(), den.tolist())))),
-        (np.arcsin(s), np.array(list(map(math.asin, s.tolist())))),
-    ):
-        t = fast / res + 0.5
-        far = ~(np.abs(t - np.floor(t) - 0.5) > 0.5 - NEAR_COUNT)
-        assert far.mean() > 0.999
-        np.testing.assert_array_equal(np.floor(t)[far], np.floor(exact / res + 0.5)[far])

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from hover_twin.controller import QuaternionFilterController
+from hover_twin.controllers.paper import PaperController
 from hover_twin.params import ParameterError, RateParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.result import ExitStatus
 from hover_twin.simulate import simulate
@@ -27,20 +27,26 @@ SHORT = RunConfig(scenario=ScenarioParams(duration=3.0))
         _with(SHORT, gains=dict(filter_init="bumpless")),
         _with(SHORT, plant=dict(motor_time_constant=0.03, rotor_reaction=True)),
         _with(SHORT, actuator=dict(max_voltage=8.0)),
-        # an odd encoder and a yaw reference through +/-180 deg: the lookup tables' edges
+        # an odd encoder and a yaw reference through +/-180 deg
         RunConfig(
             sensor=SensorParams(counts_per_rev=1001),
             scenario=ScenarioParams.preset("custom", track_axis="yaw", amplitude_deg=250.0, frequency=1.5, initial_euler_deg=(5.0, 5.0, 170.0), duration=4.0),
         ),
-        _with(SHORT, sensor=dict(counts_per_rev=1 << 17)),  # beyond the table size: trigonometry
     ],
-    ids=["default", "ideal", "bumpless", "lag+reaction", "saturating", "odd-encoder-yaw-wrap", "fine-encoder"],
+    ids=["default", "ideal", "bumpless", "lag+reaction", "saturating", "odd-encoder-yaw-wrap"],
 )
-def test_fused_kernel_is_bit_identical_to_the_modular_pipeline(config):
-    fused = simulate(config)
-    modular = simulate(config, fused=False)
-    assert fused.status is ExitStatus.COMPLETED
-    np.testing.assert_array_equal(fused.raw, modular.raw)
+def test_compiled_loop_equals_the_period_by_period_loop_of_a_python_controller(config):
+    """The compiled loop and the Python loop (the path of any plain-Python controller) share every
+    per-period function but the loop itself: the same rows, bit for bit."""
+
+    class PythonStep(PaperController):
+        def step(self, q, qd):  # a Python override: the run takes the Python path
+            return super().step(q, qd)
+
+    compiled = simulate(config)
+    python = simulate(config, controller=PythonStep(config.gains, config.estimates, config.rates.control_dt))
+    assert compiled.status is ExitStatus.COMPLETED
+    np.testing.assert_array_equal(compiled.raw, python.raw)
 
 
 def test_same_config_and_seed_give_identical_arrays_and_another_seed_other_noise():
@@ -74,7 +80,7 @@ def test_measured_quaternion_is_noisy_and_quantised_but_close():
     np.testing.assert_array_less(np.abs(ideal.euler_meas_deg - ideal.euler_deg), 0.5 * res_deg + 1e-9)
 
 
-class CommandAfter(QuaternionFilterController):
+class CommandAfter(PaperController):
     """The paper's controller for ``fault_period`` periods, then ``u`` replaced by ``bad_u``:
     exercises the generic controller interface too."""
 
@@ -108,7 +114,7 @@ def test_non_finite_command_is_a_controller_fault_and_keeps_earlier_rows():
     np.testing.assert_array_equal(r.raw, clean.raw[: r.n])
 
 
-class Negated(QuaternionFilterController):
+class Negated(PaperController):
     """A flipped control sign."""
 
     def step(self, q, qd):
@@ -220,7 +226,7 @@ def test_mujoco_warning_is_a_physics_fault_named_after_the_warning(tmp_path, mon
     from hover_twin.simulate import ClosedLoop, cached_plant
 
     plant = cached_plant(config.plant, config.rates)
-    loop = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt))
+    loop = ClosedLoop(config, plant, PaperController(config.gains, config.estimates, config.rates.control_dt))
     loop.data.qvel[0] = math.nan  # as if the state had gone bad inside MuJoCo
     r = loop.run()
     assert r.status is ExitStatus.PHYSICS_FAULT
@@ -264,7 +270,7 @@ def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error
         table_rows.append(loop.raw.shape[0])
 
     plant = cached_plant(config.plant, config.rates)
-    loop = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt), on_chunk=watch, keep_history=False)
+    loop = ClosedLoop(config, plant, PaperController(config.gains, config.estimates, config.rates.control_dt), on_chunk=watch, keep_history=False)
     r = loop.run()
     assert r.status is ExitStatus.COMPLETED and r.first_period + r.n == config.n_periods
     # memory: one second of rows whatever the duration, and nothing that grows with it
@@ -274,7 +280,7 @@ def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error
     assert max(worst_late) < 2.0  # measured 1.06 deg over an hour
     assert compute(r).duration_s == pytest.approx(120.0)
     # the check can fail: a run that keeps its rows holds all of them
-    kept = ClosedLoop(config, plant, QuaternionFilterController(config.gains, config.estimates, config.rates.control_dt), keep_history=True)
+    kept = ClosedLoop(config, plant, PaperController(config.gains, config.estimates, config.rates.control_dt), keep_history=True)
     assert kept.raw.shape[0] == config.n_periods
 
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from hover_twin import quat
-from hover_twin.controller import QuaternionFilterController, filter_matrices, zoh_filter
+from hover_twin.controllers.paper import PaperController, filter_matrices, zoh_filter
 from hover_twin.params import EstimateParams, Gains
 
 DT = 0.002
@@ -45,7 +45,7 @@ def test_filter_matrices_are_eq_17_18():
 
 
 def _controller(filter_init="zero"):
-    return QuaternionFilterController(Gains(filter_init=filter_init), EstimateParams(), DT)
+    return PaperController(Gains(filter_init=filter_init), EstimateParams(), DT)
 
 
 def test_first_command_is_law_30_with_zero_filter_state():

@@ -8,10 +8,10 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from hover_twin import quat
-from hover_twin.actuator import virtual_input, voltages
+from hover_twin.core.actuator import virtual_input, voltages
 from hover_twin.config import ConfigError, build_config
 from hover_twin.params import RunConfig
-from hover_twin.sensor import encoder_resolution, quantize
+from hover_twin.core.sensor import encoder_resolution, quantize
 
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
 angle = st.floats(min_value=-math.pi, max_value=math.pi, allow_nan=False)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from hover_twin import quat
-from hover_twin.actuator import VoltageMap, virtual_input, voltages
+from hover_twin.core.actuator import VoltageMap, virtual_input, voltages
 from hover_twin.params import ActuatorParams, SensorParams
-from hover_twin.sensor import GimbalSensor, encoder_resolution, noise_multipliers, quantize
+from hover_twin.core.sensor import GimbalSensor, encoder_resolution, noise_multipliers, quantize
 
 NO_NOISE = (1.0, 1.0, 1.0, 1.0)
 
@@ -125,16 +125,3 @@ def test_voltage_limit_clips_and_flags_each_motor():
 def test_voltage_map_propagates_nan_so_the_loop_can_catch_it():
     out = voltages(float("nan"), 0.0, 0.0, 2.0, 24.0)
     assert any(math.isnan(v) for v in out[:4])
-
-
-@pytest.mark.parametrize("counts", [8192, 1001, 7])
-def test_kernel_half_angle_tables_cover_every_reachable_count(counts):
-    from hover_twin.kernel import _half_angle_tables
-
-    cos_half, sin_half = _half_angle_tables(counts)
-    res = encoder_resolution(counts)
-    reach = counts // 2 + 1  # floor(angle / res + 1/2) for angles in [-pi, pi]
-    assert math.floor(math.pi / res + 0.5) <= reach
-    for n in range(-reach, reach + 1):
-        assert cos_half[n] == math.cos(0.5 * (res * n))
-        assert sin_half[n] == math.sin(0.5 * (res * n))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import paper_run
 
-from hover_twin.controller import QuaternionFilterController
+from hover_twin.controllers.paper import PaperController
 from hover_twin.metrics import compute
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import ExitStatus
@@ -94,7 +94,7 @@ def test_bounds_catch_a_10x_gain_error(factor):
 
 
 def test_bounds_catch_a_flipped_control_sign():
-    class Flipped(QuaternionFilterController):
+    class Flipped(PaperController):
         def step(self, q, qd):
             out = super().step(q, qd)
             return (-out[0], -out[1], -out[2]) + out[3:]

@@ -1,0 +1,210 @@
+"""Many closed-loop runs advanced together, each on its own MjData, in threads of compiled code.
+
+Every run gives the same rows as :func:`hover_twin.simulate.simulate` alone, bit for bit: both
+call :func:`hover_twin.core.loop.run_periods` on the run's own MjData with the run's own inputs
+(:func:`hover_twin.simulate.run_inputs`), so neither the batch size nor the thread count enters
+the arithmetic. Runs whose plants differ in structure (rotors or not, motor lag or not, rotor
+reaction, tilt limit), in rates, duration, encoder resolution or controller go to separate batches
+(:func:`group_key`); inside a batch every run has its own compiled model, controller parameters
+and limits. A run that faults stops there with the status and message the single run would give
+(:mod:`hover_twin.core.faults`); the others go on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import mujoco
+import numba
+import numpy as np
+
+from ..controllers import make_controller
+from ..params import RunConfig
+from ..plant import Plant
+from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
+from . import loop
+from .faults import OMEGA_MAX_RAD_S, QUAT_NORM_TOLERANCE, describe, time_fault
+from .mujoco_c import quiet_warnings
+from .sensor import encoder_resolution, initial_measurement
+
+DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
+
+ProgressFn = Callable[[int], None]  # called with the number of periods just advanced (per run)
+
+
+def group_key(config: RunConfig) -> tuple:
+    """Runs with equal keys can share one batch (same MjData layout, same loop shape)."""
+    p = config.plant
+    return (
+        p.has_rotors,
+        p.motor_time_constant > 0,
+        p.rotor_reaction,
+        p.tilt_limited,
+        config.rates,
+        config.n_periods,
+        config.sensor.counts_per_rev,
+        config.controller.name,
+    )
+
+
+@dataclass
+class _RunState:
+    rows: int = 0
+    status: ExitStatus = ExitStatus.COMPLETED
+    message: str = ""
+    sat_seen: bool = False
+
+
+class BatchRun:
+    """A group of runs with equal :func:`group_key`, advanced together. Use once."""
+
+    def __init__(self, configs: Sequence[RunConfig], plants: Sequence[Plant] | None = None, *, nthread: int = 0):
+        from ..simulate import cached_plant, initial_quat, run_inputs
+
+        if not configs:
+            raise ValueError("no runs")
+        if len({group_key(c) for c in configs}) != 1:
+            raise ValueError("runs of different structure in one batch; group them with group_key")
+        self.configs = list(configs)
+        self.plants = list(plants) if plants is not None else [cached_plant(c.plant, c.rates) for c in configs]
+        self.nsim = len(configs)
+        c0 = self.configs[0]
+        self.n = c0.n_periods
+        self.rates = c0.rates
+        self.nthread = nthread
+        ctls = [make_controller(c) for c in configs]
+        self.kind, self.output = ctls[0].kind, ctls[0].output
+        self.names = tuple(ctls[0].signal_names)
+        self.ncols = N_STATE_COLS + len(self.names)
+        self.params = np.ascontiguousarray(np.stack([c.params for c in ctls]))
+        self.states = np.ascontiguousarray(np.stack([c.initial_state() for c in ctls]))
+        self.q_meas = np.stack([initial_measurement() for _ in configs])
+        self.bias = np.array([float(c.actuator.bias_voltage) for c in configs])
+        self.vmax = np.array([float(c.actuator.max_voltage) for c in configs])
+        self.resolution = encoder_resolution(c0.sensor.counts_per_rev)
+        # inputs depend on the scenario, the rates and the sensor only: runs that share them share one draw
+        inputs: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        for c in configs:
+            key = (c.scenario, c.rates, c.sensor)
+            if key not in inputs:
+                inputs[key] = run_inputs(c)
+        q_des, noise = zip(*(inputs[(c.scenario, c.rates, c.sensor)] for c in configs))
+        self.q_des_runs = list(q_des)
+        self.q_des = np.ascontiguousarray(np.stack(q_des))  # (nsim, n, 4)
+        self.noise = np.ascontiguousarray(np.stack(noise))
+        self.data = [p.new_data() for p in self.plants]
+        for d, p, c in zip(self.data, self.plants, configs):
+            d.qpos[p.pivot_qpos : p.pivot_qpos + 4] = initial_quat(c)
+            mujoco.mj_forward(p.model, d)
+        self.pointers = np.array(
+            [
+                [p.model._address, d._address, d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data, d.warning.number.ctypes.data]
+                for p, d in zip(self.plants, self.data)
+            ],
+            dtype=np.uintp,
+        )
+        d0 = self.data[0]
+        warn = d0.warning.number
+        self.sizes = np.array([d0.qpos.size, d0.qvel.size, d0.ctrl.size, warn.size, warn.strides[0] // warn.itemsize], dtype=np.int64)
+        self.faults = np.zeros((self.nsim, loop.N_FAULT))
+        self.run_states = [_RunState() for _ in configs]
+        self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
+        self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
+
+    def run(self, progress: ProgressFn | None = None, *, copy: bool = True) -> list[SimResult]:
+        """One SimResult per run, in order. ``copy=False`` gives raw tables that are views into the
+        batch's buffer (no copy; the buffer lives as long as any of them)."""
+        start = time.perf_counter()
+        previous_threads = numba.get_num_threads()
+        if self.nthread:
+            numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
+        try:
+            with quiet_warnings():
+                self._run(progress)
+        finally:
+            numba.set_num_threads(previous_threads)
+        wall = (time.perf_counter() - start) / self.nsim
+        return [self.result(i, wall, copy=copy) for i in range(self.nsim)]
+
+    def _run(self, progress: ProgressFn | None) -> None:
+        dt, physics_dt = self.rates.control_dt, self.rates.physics_dt
+        chunk = max(1, int(round(self.rates.control_hz)))
+        active = np.ones(self.nsim, dtype=np.bool_)
+        done = np.zeros(self.nsim, dtype=np.int64)
+        k0 = 0
+        while k0 < self.n and active.any():
+            k1 = min(k0 + chunk, self.n)
+            loop.run_batch_periods(
+                self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.rates.substeps,
+                self.resolution, self.q_meas, self.bias, self.vmax, OMEGA_MAX_RAD_S**2, QUAT_NORM_TOLERANCE,
+                self.q_des, self.noise, self.raw, self.faults, active, k0, k1, done,
+            )  # fmt: skip
+            for i in np.nonzero(active)[0].tolist():
+                st = self.run_states[i]
+                k = int(done[i])
+                status, message = describe(self.faults[i], k, dt, self.output, self.data[i])
+                if status is ExitStatus.COMPLETED:
+                    late = time_fault(self.data[i], k, dt, physics_dt)
+                    if late is not None:
+                        status, message = late
+                elif int(self.faults[i, 0]) == loop.PHYSICS_WARNING:
+                    from .mujoco_c import warning_message
+
+                    self.events[i].append((k * dt, f"MuJoCo: {warning_message(self.data[i])}"))
+                if not st.sat_seen and k > k0:
+                    sat = self.raw[i, k0:k, COL_SAT_MASK]
+                    if sat.any():
+                        st.sat_seen = True
+                        first = k0 + int(np.argmax(sat != 0))
+                        self.events[i].append((first * dt, f"a motor reached V_max = {self.configs[i].actuator.max_voltage:g} V"))
+                st.rows, st.status, st.message = k, status, message
+                if status is not ExitStatus.COMPLETED:
+                    active[i] = False
+            if progress is not None:
+                progress(k1 - k0)
+            k0 = k1
+
+    def result(self, i: int, wall_time_s: float = 0.0, *, copy: bool = True) -> SimResult:
+        st = self.run_states[i]
+        events = self.events[i]
+        if st.message:
+            events.append((st.rows * self.rates.control_dt, f"{st.status.value}: {st.message}"))
+        q_des = self.q_des_runs[i]
+        return SimResult(
+            config=self.configs[i],
+            raw=self.raw[i, : st.rows].copy() if copy else self.raw[i, : st.rows],
+            controller_signals=self.names,
+            quat_des_wxyz=q_des if st.rows == len(q_des) else q_des[: st.rows],
+            status=st.status,
+            message=st.message,
+            wall_time_s=wall_time_s,
+            events=events,
+        )
+
+
+def run_batch(
+    configs: Sequence[RunConfig],
+    *,
+    nthread: int = 0,
+    max_batch: int = DEFAULT_MAX_BATCH,
+    plants: Sequence[Plant] | None = None,
+    progress: ProgressFn | None = None,
+) -> list[SimResult]:
+    """Results of ``configs`` in their order, advanced in batches of at most ``max_batch`` runs
+    of one :func:`group_key` each; ``nthread`` threads (0: one per core)."""
+    configs = list(configs)
+    plants = list(plants) if plants is not None else None
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(group_key(c), []).append(i)
+    out: list[SimResult | None] = [None] * len(configs)
+    for idx in groups.values():
+        for j in range(0, len(idx), max_batch):
+            part = idx[j : j + max_batch]
+            sub_plants = [plants[i] for i in part] if plants is not None else None
+            results = BatchRun([configs[i] for i in part], sub_plants, nthread=nthread).run(progress)
+            for i, r in zip(part, results):
+                out[i] = r
+    return out  # type: ignore[return-value]

@@ -1,0 +1,87 @@
+"""Sensor shim: the test bed's gimbal encoders and the measured quaternion.
+
+From the true attitude: Z-Y-X gimbal angles, quantised to the nearest encoder count, back to a
+quaternion, then relative noise on each component and normalisation. The sign of the measured
+quaternion is kept continuous from sample to sample (continuity with the identity before the
+first sample, i.e. w >= 0 then), so a yaw wrap at +/-180 deg, which turns q into -q, does not jump.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..params import SensorParams
+from ..quat import from_euler, to_euler
+
+
+def encoder_resolution(counts_per_rev: int) -> float:
+    """Angle of one count in radians; 0 for an ideal (unquantised) encoder."""
+    return 2.0 * math.pi / counts_per_rev if counts_per_rev else 0.0
+
+
+@njit(cache=True)
+def quantize(angle_rad, resolution_rad):
+    """Nearest encoder count: floor(x + 1/2)."""
+    if resolution_rad == 0.0:
+        return angle_rad
+    return resolution_rad * math.floor(angle_rad / resolution_rad + 0.5)
+
+
+@njit(cache=True)
+def encoder_angles(w, x, y, z, resolution_rad):
+    """Encoder readings (roll, pitch, yaw) in radians of the true quat_wxyz."""
+    roll, pitch, yaw = to_euler(w, x, y, z)
+    return quantize(roll, resolution_rad), quantize(pitch, resolution_rad), quantize(yaw, resolution_rad)
+
+
+@njit(cache=True)
+def measure(w, x, y, z, noise, resolution_rad, q_meas):
+    """Measured quat_wxyz of the true one into ``q_meas``, which holds the previous measurement
+    on entry (its sign decides this one's); ``noise`` is one row of :func:`noise_multipliers`."""
+    roll, pitch, yaw = encoder_angles(w, x, y, z, resolution_rad)
+    mw, mx, my, mz = from_euler(roll, pitch, yaw)
+    mw *= noise[0]
+    mx *= noise[1]
+    my *= noise[2]
+    mz *= noise[3]
+    inv = 1.0 / math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
+    if mw * q_meas[0] + mx * q_meas[1] + my * q_meas[2] + mz * q_meas[3] < 0.0:
+        inv = -inv
+    q_meas[0] = mw * inv
+    q_meas[1] = mx * inv
+    q_meas[2] = my * inv
+    q_meas[3] = mz * inv
+
+
+def noise_multipliers(rng: np.random.Generator, n_samples: int, sigma: float) -> np.ndarray:
+    """(n_samples, 4) factors 1 + sigma n, n ~ N(0, 1), one per quaternion component and sample."""
+    if sigma == 0.0:
+        return np.ones((n_samples, 4))
+    return 1.0 + sigma * rng.standard_normal((n_samples, 4))
+
+
+def initial_measurement() -> np.ndarray:
+    """The 'previous measurement' before the first sample: the identity."""
+    return np.array([1.0, 0.0, 0.0, 0.0])
+
+
+class GimbalSensor:
+    """The compiled sensor with its own state, for Python callers (one sample at a time)."""
+
+    def __init__(self, params: SensorParams):
+        self.params = params
+        self.resolution_rad = encoder_resolution(params.counts_per_rev)
+        self.reset()
+
+    def reset(self) -> None:
+        self.q_meas = initial_measurement()
+
+    def angles(self, w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+        return encoder_angles(w, x, y, z, self.resolution_rad)
+
+    def measure(self, w: float, x: float, y: float, z: float, noise) -> tuple[float, float, float, float]:
+        measure(w, x, y, z, np.asarray(noise, dtype=np.float64), self.resolution_rad, self.q_meas)
+        return tuple(self.q_meas.tolist())

@@ -1,0 +1,343 @@
+"""Quanser's LQR (hover_twin.controllers.lqr): the gain, the mapping onto the twin's rotors, the step."""
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from hover_twin import quat
+from hover_twin.controllers import lqr as L
+from hover_twin.params import ParameterError, PlantParams, RateParams
+from hover_twin.plant import ROTOR_SPIN_SIGNS, build_plant
+
+DT = 0.002
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+DEFAULT = L.LqrParams()
+# non-uniform weights break the per-axis decoupling, so the general path is exercised too
+SKEWED = L.LqrParams(q_diag=(300.0, 500.0, 200.0, 10.0, 30.0, 15.0), r_diag=(0.01, 0.02, 0.005, 0.03))
+
+
+def q_of(roll, pitch, yaw):
+    return np.array(quat.from_euler(roll, pitch, yaw))
+
+
+def rel_err(a, b):
+    return np.abs(np.asarray(a) - np.asarray(b)).max() / np.abs(b).max()
+
+
+def hamiltonian_eig_gain(a, b, q, r):
+    """K from the stable eigenvectors of the Hamiltonian (numpy eig, not a Schur form, not scipy)."""
+    r_inv = np.linalg.inv(r)
+    h = np.block([[a, -b @ r_inv @ b.T], [-q, -a.T]])
+    w, v = np.linalg.eig(h)
+    stable = v[:, w.real < 0]
+    assert stable.shape[1] == a.shape[0]
+    p = np.real(stable[a.shape[0] :] @ np.linalg.inv(stable[: a.shape[0]]))
+    return r_inv @ b.T @ p
+
+
+def closed_form_gain(lqr):
+    """Default weights: B R^-1 B^T is diagonal, so P is three 2x2 double-integrator solutions."""
+    a, b = L.linear_model(lqr)
+    r = lqr.r_diag[0]
+    assert all(v == r for v in lqr.r_diag)
+    p = np.zeros((6, 6))
+    for i in range(3):
+        g = np.sum(b[3 + i] ** 2) / r
+        q1, q2 = lqr.q_diag[i], lqr.q_diag[3 + i]
+        p12 = math.sqrt(q1 / g)
+        p22 = math.sqrt((q2 + 2 * p12) / g)
+        p[i, i], p[i, 3 + i], p[3 + i, i], p[3 + i, 3 + i] = g * p12 * p22, p12, p12, p22
+    return b.T @ p / r
+
+
+# --- the gain --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED], ids=["default", "skewed"])
+def test_gain_equals_hamiltonian_eigenvector_solution(lqr):
+    a, b = L.linear_model(lqr)
+    k_ref = hamiltonian_eig_gain(a, b, np.diag(lqr.q_diag), np.diag(lqr.r_diag))
+    assert rel_err(L.gain_matrix(lqr), k_ref) < 1e-8
+
+
+def test_gain_equals_closed_form_and_scipy():
+    from scipy.linalg import solve_continuous_are
+
+    assert rel_err(L.gain_matrix(DEFAULT), closed_form_gain(DEFAULT)) < 1e-8
+    a, b = L.linear_model(SKEWED)
+    p = solve_continuous_are(a, b, np.diag(SKEWED.q_diag), np.diag(SKEWED.r_diag))
+    assert rel_err(L.gain_matrix(SKEWED), np.diag(1 / np.array(SKEWED.r_diag)) @ b.T @ p) < 1e-8
+
+
+def test_default_gain_values_and_inertia():
+    jy, jp, jr = DEFAULT.inertia
+    assert jp == jr == pytest.approx(0.05522, rel=1e-3) and jy == pytest.approx(0.11045, rel=1e-3)  # Quanser's manual
+    k = L.gain_matrix(DEFAULT)
+    # front row: yaw, pitch, roll, yaw rate, pitch rate, roll rate (Quanser's coordinates)
+    np.testing.assert_allclose(k[0], [-111.80, 132.29, 0.0, -47.064, 36.227, 0.0], rtol=1e-4, atol=1e-9)
+
+
+@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED], ids=["default", "skewed"])
+def test_closed_loop_is_hurwitz(lqr):
+    poles = L.closed_loop_poles(lqr)
+    assert poles.size == 6 and poles.real.max() < -1.0
+
+
+def test_gain_is_cached_and_read_only():
+    k = L.gain_matrix(DEFAULT)
+    assert L.gain_matrix(L.LqrParams()) is k
+    with pytest.raises(ValueError):
+        k[0, 0] = 0.0
+
+
+# --- the mapping onto the twin -----------------------------------------------------------------
+
+
+def test_rotor_motor_maps_are_inverse():
+    assert sorted(L.MOTOR_OF_ROTOR) == [0, 1, 2, 3]
+    for rotor, motor in enumerate(L.MOTOR_OF_ROTOR):
+        assert L.ROTOR_OF_MOTOR[motor] == rotor
+    names = [L.MOTORS[m] for m in L.MOTOR_OF_ROTOR]
+    assert names == ["back", "right", "front", "left"]
+
+
+@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED], ids=["default", "skewed"])
+def test_twin_input_matrix_is_the_twins_torque_table(lqr):
+    _, b_q = L.linear_model(lqr)
+    b_t = L.twin_input_matrix(lqr)
+    np.testing.assert_array_equal(b_t, np.diag(L.STATE_SIGN) @ b_q[:, list(L.MOTOR_OF_ROTOR)])
+    jy, jp, jr = lqr.inertia
+    lkf, kt = lqr.arm_length * lqr.kf, lqr.kt
+    expected = np.array(
+        [
+            [kt, -kt, kt, -kt],  # twin yaw: CONVENTIONS.md's +d, -d, +d, -d
+            [-lkf, 0.0, lkf, 0.0],  # twin pitch: thrust at +x pitches negative
+            [0.0, -lkf, 0.0, lkf],  # twin roll: thrust at +y rolls positive
+        ]
+    ) / np.array([[jy], [jp], [jr]])
+    np.testing.assert_allclose(b_t[3:], expected, rtol=1e-15)
+    assert np.all(b_t[:3] == 0)
+
+
+def test_twin_gain_is_the_lqr_of_the_twin_model():
+    # the same design posed directly in the twin's coordinates (R permuted to rotor order) gives K_twin
+    a, _ = L.linear_model(SKEWED)
+    b_t = L.twin_input_matrix(SKEWED)
+    r_t = np.diag([SKEWED.r_diag[m] for m in L.MOTOR_OF_ROTOR])
+    k_ref = hamiltonian_eig_gain(a, b_t, np.diag(SKEWED.q_diag), r_t)
+    assert rel_err(L.twin_gain_matrix(SKEWED), k_ref) < 1e-8
+
+
+def test_mujoco_frame_torque_of_each_rotor_has_the_twin_input_matrix_signs():
+    params = PlantParams()
+    plant = build_plant(params, RateParams())
+    model = plant.model
+    data = plant.new_data()
+    b_t = L.twin_input_matrix(DEFAULT)[3:]  # rows yaw, pitch, roll
+    twin_axis = (2, 1, 0)  # body z = yaw, y = pitch, x = roll
+    gain = dict(zip((0, 1, 2), params.input_gain))  # N m / V^2 about body x, y, z
+    volts = 10.0
+    for i in range(4):
+        data.ctrl[:] = 0.0
+        data.qvel[:] = 0.0
+        data.ctrl[i] = volts**2
+        if model.nu == 8:
+            data.ctrl[4 + i] = volts
+            # run the rotor at the servo's set speed: the servo then exerts nothing, so
+            # qfrc_actuator is the thrust actuator's alone
+            data.qvel[plant.spin_dof[i]] = ROTOR_SPIN_SIGNS[i] * params.voltage_const * volts
+        mujoco.mj_forward(model, data)
+        if model.nu == 8:
+            assert np.abs(data.actuator_force[4:]).max() < 1e-9
+        tau = data.qfrc_actuator[plant.pivot_dof : plant.pivot_dof + 3]
+        for row, axis in enumerate(twin_axis):
+            sign = np.sign(b_t[row, i])
+            if sign == 0:
+                assert abs(tau[axis]) < 1e-9, (i, axis, tau)
+            else:
+                assert np.sign(tau[axis]) == sign, (i, axis, tau)
+                # and the magnitude is the plant's eq. (2) entry, so no other force hides in it
+                assert tau[axis] == pytest.approx(sign * gain[axis] * volts**2, rel=1e-9)
+
+
+# --- the compiled step -------------------------------------------------------------------------
+
+
+def run_step(ctl, q_meas, q_des=IDENTITY):
+    cmd = np.zeros(4)
+    internals = np.zeros(len(ctl.internal_names))
+    L.step(ctl.params, ctl._state, np.asarray(q_meas, float), np.asarray(q_des, float), cmd, internals)
+    return cmd, dict(zip(ctl.internal_names, internals))
+
+
+def controller(lqr=DEFAULT):
+    return L.LqrController(lqr, DT)
+
+
+def test_zero_error_commands_bias_on_every_motor():
+    ctl = controller()
+    for _ in range(3):
+        cmd, _ = run_step(ctl, IDENTITY, IDENTITY)
+        np.testing.assert_array_equal(cmd, [12.0] * 4)
+    ctl = controller()
+    q = q_of(0.1, -0.2, 3.0)
+    cmd, _ = run_step(ctl, q, q)
+    np.testing.assert_allclose(cmd, [12.0] * 4, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "axis,euler,rotors_up,rotors_down",
+    [
+        ("pitch", (0.0, 0.02, 0.0), (0,), (2,)),  # rotor 1 (+x) pitches negative
+        ("roll", (0.02, 0.0, 0.0), (1,), (3,)),  # rotor 2 (-y) rolls negative
+        ("yaw", (0.0, 0.0, 0.02), (1, 3), (0, 2)),  # rotors 2, 4 yaw negative
+    ],
+)
+def test_error_drives_its_axis_back(axis, euler, rotors_up, rotors_down):
+    ctl = controller()
+    cmd, _ = run_step(ctl, q_of(*euler), IDENTITY)  # measured above desired
+    dv = cmd - DEFAULT.bias_voltage
+    torque = L.twin_input_matrix(DEFAULT)[3:] @ dv  # yaw, pitch, roll of the twin
+    row = ("yaw", "pitch", "roll").index(axis)
+    assert torque[row] < 0
+    assert np.abs(np.delete(torque, row)).max() < 1e-9 * abs(torque[row])
+    assert all(dv[i] > 0.1 for i in rotors_up) and all(dv[i] < -0.1 for i in rotors_down)
+    idle = [i for i in range(4) if i not in rotors_up + rotors_down]
+    assert np.abs(dv[idle]).max(initial=0.0) < 1e-9
+
+
+def test_command_is_quanser_law_through_the_mapping():
+    ctl = controller(SKEWED)
+    euler = (0.03, -0.05, 2.5)
+    euler_d = (-0.01, 0.02, 2.4)
+    cmd, _ = run_step(ctl, q_of(*euler), q_of(*euler_d))
+    # Quanser's coordinates: yaw negated, rates 0 on the first sample
+    x = np.array([-euler[2], euler[1], euler[0], 0.0, 0.0, 0.0])
+    x_d = np.array([-euler_d[2], euler_d[1], euler_d[0], 0.0, 0.0, 0.0])
+    v_motor = SKEWED.bias_voltage + L.gain_matrix(SKEWED) @ (x_d - x)  # front, back, left, right
+    np.testing.assert_allclose(cmd, v_motor[list(L.MOTOR_OF_ROTOR)], rtol=1e-12)
+
+
+def test_yaw_unwraps_across_pi():
+    # the same motion 180 deg away from the wrap must give the same commands
+    ctl, shifted = controller(), controller()
+    yaw_d = math.radians(179.0)
+    seen = []
+    for deg in (178.0, 179.0, -179.0, -177.0, 179.0):
+        cmd, sig = run_step(ctl, q_of(0.0, 0.0, math.radians(deg)), q_of(0.0, 0.0, yaw_d))
+        ref, _ = run_step(shifted, q_of(0.0, 0.0, math.radians(deg - math.copysign(180.0, deg))), q_of(0.0, 0.0, yaw_d - math.pi))
+        seen.append(sig["yaw_meas_rad"])
+        np.testing.assert_allclose(cmd, ref, rtol=0, atol=1e-9)
+        assert sig["yaw_des_rad"] == pytest.approx(yaw_d)
+    np.testing.assert_allclose(np.degrees(seen), [178.0, 179.0, 181.0, 183.0, 179.0], atol=1e-9)
+
+
+def test_desired_yaw_starts_on_the_measured_branch_and_unwraps():
+    ctl = controller()
+    _, sig = run_step(ctl, q_of(0.0, 0.0, math.radians(179.0)), q_of(0.0, 0.0, math.radians(-179.0)))
+    assert math.degrees(sig["yaw_des_rad"]) == pytest.approx(181.0)
+    _, sig = run_step(ctl, q_of(0.0, 0.0, math.radians(179.0)), q_of(0.0, 0.0, math.radians(-170.0)))
+    assert math.degrees(sig["yaw_des_rad"]) == pytest.approx(190.0)
+
+
+@pytest.mark.parametrize("axis,start,slope", [("pitch", -0.1, 0.4), ("roll", 0.05, -0.3), ("yaw", math.radians(170.0), 1.0)])
+def test_rate_estimate_converges_to_a_ramps_slope(axis, start, slope):
+    ctl = controller()
+    index = ("roll", "pitch", "yaw").index(axis)
+    n = int(round(0.5 / DT))
+    for k in range(n + 1):  # the yaw ramp passes through 180 deg
+        euler = [0.0, 0.0, 0.0]
+        euler[index] = start + slope * k * DT
+        _, sig = run_step(ctl, q_of(*euler), IDENTITY)
+        if k == 0:
+            assert sig[f"{axis}_rate_est_rad_s"] == 0.0
+        # no spike from the initial angle: at most the filter's step overshoot (9.5 % at zeta = 0.6)
+        assert abs(sig[f"{axis}_rate_est_rad_s"]) < 1.15 * abs(slope)
+    assert sig[f"{axis}_rate_est_rad_s"] == pytest.approx(slope, rel=0.01)
+    others = [a for a in ("roll", "pitch", "yaw") if a != axis]
+    assert max(abs(sig[f"{a}_rate_est_rad_s"]) for a in others) < 1e-9
+
+
+def test_rate_at_a_sample_does_not_use_that_sample():
+    # the chosen timing: the estimate at t_k is the filter state before theta_k is fed
+    a, b = controller(), controller()
+    for k in range(5):
+        run_step(a, q_of(0.0, 0.01 * k, 0.0))
+        run_step(b, q_of(0.0, 0.01 * k, 0.0))
+    _, sig_a = run_step(a, q_of(0.0, 0.05, 0.0))
+    _, sig_b = run_step(b, q_of(0.0, 0.30, 0.0))
+    assert sig_a["pitch_rate_est_rad_s"] == sig_b["pitch_rate_est_rad_s"] > 0.5
+    _, sig_a = run_step(a, q_of(0.0, 0.06, 0.0))
+    _, sig_b = run_step(b, q_of(0.0, 0.06, 0.0))
+    assert sig_b["pitch_rate_est_rad_s"] > sig_a["pitch_rate_est_rad_s"] + 1.0
+
+
+def test_rate_filter_zoh_matches_the_continuous_filter():
+    from scipy.integrate import solve_ivp
+
+    ctl = controller()
+    a, b = L.rate_filter(DEFAULT)
+    x0, theta = np.array([0.3, -1.2]), 0.7
+    sol = solve_ivp(lambda t, x: a @ x + b * theta, (0, DT), x0, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ctl.filter_ad @ x0 + ctl.filter_bd * theta, sol.y[:, -1], rtol=1e-9, atol=1e-12)
+    # H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) at s = j wc: magnitude wc / (2 zeta)
+    wc = 2 * math.pi * DEFAULT.filter_cutoff_hz
+    s = 1j * wc
+    h = (np.array([0.0, 1.0]) @ np.linalg.solve(s * np.eye(2) - a, b))
+    assert abs(h) == pytest.approx(wc / (2 * DEFAULT.filter_damping), rel=1e-12)
+
+
+# --- the controller object ---------------------------------------------------------------------
+
+
+def test_plain_python_protocol_returns_voltages_then_internals():
+    ctl = controller()
+    assert (ctl.name, ctl.kind, ctl.output) == ("lqr", L.KIND, 1)
+    assert ctl.params.shape == (L.N_PARAMS,) and ctl.params.dtype == np.float64
+    state = ctl.initial_state()
+    assert state.shape == (L.N_STATE,) and state.dtype == np.float64 and not state.any()
+    assert ctl.initial_state() is not state
+    out = ctl.step(q_of(0.0, 0.02, 0.0), IDENTITY)
+    assert len(out) == 4 + len(ctl.internal_names)
+    assert out[2] < 12.0 < out[0]  # rotor 1 up, rotor 3 down against positive pitch
+    assert out[4 + ctl.internal_names.index("pitch_meas_rad")] == pytest.approx(0.02)
+    assert ctl.signal_names[3:] == ctl.internal_names
+    ctl.reset()
+    assert not ctl._state.any()
+
+
+def test_params_layout():
+    ctl = controller(SKEWED)
+    np.testing.assert_array_equal(ctl.params[L.P_K : L.P_K + 24].reshape(4, 6), L.twin_gain_matrix(SKEWED))
+    assert ctl.params[L.P_VBIAS] == SKEWED.bias_voltage
+    np.testing.assert_array_equal(ctl.params[L.P_ZOH : L.P_ZOH + 4].reshape(2, 2), ctl.filter_ad)
+    np.testing.assert_array_equal(ctl.params[L.P_ZOH + 4 : L.N_PARAMS], ctl.filter_bd)
+
+
+@pytest.mark.parametrize(
+    "field,value,key",
+    [
+        ("kf", -0.1, "lqr.kf"),
+        ("kt", 0.0, "lqr.kt"),
+        ("mass", float("nan"), "lqr.mass"),
+        ("jm", -1e-6, "lqr.jm"),
+        ("bias_voltage", True, "lqr.bias_voltage"),
+        ("q_diag", (1.0,) * 5, "lqr.q_diag"),
+        ("q_diag", (1.0, 1.0, 0.0, 1.0, 1.0, 1.0), "lqr.q_diag[2]"),
+        ("r_diag", "abcd", "lqr.r_diag"),
+        ("filter_cutoff_hz", 0, "lqr.filter_cutoff_hz"),
+        ("filter_damping", float("inf"), "lqr.filter_damping"),
+    ],
+)
+def test_params_reject_bad_values(field, value, key):
+    with pytest.raises(ParameterError) as err:
+        dataclasses.replace(DEFAULT, **{field: value})
+    assert err.value.key == key
+
+
+def test_params_accept_lists_and_stay_hashable():
+    p = L.LqrParams(q_diag=[500, 350, 350, 20, 20, 20], r_diag=[0.01] * 4)
+    assert p == DEFAULT and hash(p) == hash(DEFAULT)
