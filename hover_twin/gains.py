@@ -177,7 +177,7 @@ def scale_sweep(
         for f in factors:
             for c in family:
                 specs.append(RunSpec(len(specs), c.scenario.name, c.scenario.initial_euler_deg, 0, 0, scaled(c, f)))
-        rows = execute(specs, "scale", workers=workers)
+        rows = execute(specs, workers=workers)
         runs += len(specs)
         by_run = {r["run"]: r for r in rows}
         per = len(family)

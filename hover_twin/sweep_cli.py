@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from .cli_common import EXIT_INTERRUPTED, EXIT_OK, positive_float, raise_terminate, whole_number
-from .params import SCENARIOS
+from .params import CONTROLLERS, SCENARIOS
 
 
 
@@ -25,11 +25,12 @@ def register(subparsers) -> None:
     sw.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="roll = pitch = yaw (default) or every combination")
     sw.add_argument("--angles", default="5:25:5", metavar="START:STOP:STEP", help="initial angles in deg (default 5:25:5), or A,B,C")
     sw.add_argument("--scenario", action="append", choices=SCENARIOS, help="repeatable; default pitch and roll")
+    sw.add_argument("--controller", action="append", choices=CONTROLLERS, help="repeatable: every run once per controller (default: the config's, paper)")
     sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
     sw.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run, s")
     sw.add_argument("--out", type=Path, metavar="PATH", help="output table, .parquet or .csv")
     sw.add_argument("--resume", action="store_true", help="continue PATH.part (or PATH) without redoing its runs")
-    sw.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="worker processes (default 0: one per core; 1: no workers)")
+    sw.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="threads of the compiled batched core (default 0: one per core)")
     sw.add_argument("--batch-size", type=whole_number(1), default=128, metavar="N", help="runs advanced together per batch (default 128)")
     sw.set_defaults(func=cmd_sweep)
 
@@ -38,7 +39,7 @@ def register(subparsers) -> None:
     cg.add_argument("--no-sweep", action="store_true", help="the analysis only, without the B scale sweep")
     cg.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="family for the B scale sweep (default diagonal)")
     cg.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run of the B scale sweep, s")
-    cg.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="worker processes (default 0: one per core)")
+    cg.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="threads of the compiled batched core (default 0: one per core)")
     cg.set_defaults(func=cmd_check_gains)
 
 
@@ -71,6 +72,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             ics=args.ics,
             angles=angles,
             scenarios=scenarios,
+            controllers=tuple(dict.fromkeys(args.controller)) if args.controller else None,
             out=args.out,
             resume=args.resume,
             workers=args.workers,

@@ -1,15 +1,19 @@
 #!/usr/bin/env python3
 """Speed of the twin against the bare MuJoCo step rate of the same model, in one process.
 
-    python scripts/bench.py [--repeats N]
+    python scripts/bench.py [--repeats N] [--quick]
 
 Measures, interleaved and repeated on a shared, noisy machine, where other work only ever slows
 a measurement down, so the fastest of the repeats is the least disturbed one:
-  bare      a Python loop of mj_step(model, data) on the twin's own compiled default model
-  closed    the default 20 s closed-loop run (physics 1 kHz, control 500 Hz), physics steps / s
-  ratio     fastest closed / fastest bare (target >= 0.6); ratio_median is the median of the
-            per-repeat ratios
-Further sections are added by the features they measure (recording overhead, batched sweeps).
+  bare        a Python loop of mj_step(model, data) on the twin's own compiled default model
+  closed      the default 20 s closed-loop run (physics 1 kHz, control 500 Hz), physics steps / s,
+              with the paper's controller and with Quanser's LQR
+  ratio       fastest closed / fastest bare (target >= 0.85); ratio_lqr the same for the LQR
+  sweep       the paper grid (125 initial conditions x pitch, roll, 20 s) on every core, against
+              the bare rate of as many bare loops running at once (ratio_parallel_bare, target <= 1.15)
+  recording   a 20 s and a 200 s run with --rrd against the same run without (target <= 0.15 at 200 s)
+  cold/warm   a whole `hover-twin run` process with an empty compile cache (cold, target <= 15 s)
+              and with a filled one (warm, target <= 1.5 s)
 The last line printed is one JSON object with every figure.
 """
 
@@ -17,75 +21,140 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
+import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
+from hover_twin.simulate import cached_plant, initial_quat, simulate  # noqa: E402
 
 
-from hover_twin.params import RunConfig  # noqa: E402
-from hover_twin.simulate import cached_plant, simulate  # noqa: E402
-from hover_twin.sweep import bare_rate  # noqa: E402  (one definition of the bare loop for both figures)
+def bare_rate(steps: int = 100_000) -> float:
+    """Python loop of single mj_step calls on the default compiled model."""
+    import mujoco
+
+    config = RunConfig()
+    model = cached_plant(config.plant, config.rates).model
+    data = mujoco.MjData(model)
+    data.qpos[:4] = initial_quat(config)
+    data.ctrl[:4] = 100.0
+    if model.nu > 4:
+        data.ctrl[4:] = 10.0
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step(model, data)
+    return steps / (time.perf_counter() - t0)
 
 
-def closed_loop(config: RunConfig) -> tuple[float, float]:
+def parallel_bare_rate(cores: int, steps: int = 200_000) -> float:
+    """Sum of the bare rates of ``cores`` processes stepping at the same time (the machine's ceiling
+    as it is now, with whatever else runs on it)."""
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    with ctx.Pool(cores) as pool:
+        return float(sum(pool.map(bare_rate, [steps] * cores)))
+
+
+def closed_rate(config: RunConfig) -> float:
     result = simulate(config)
-    steps = result.n * config.rates.substeps
-    return steps / result.wall_time_s, config.scenario.duration / result.wall_time_s
+    return result.n * config.rates.substeps / result.wall_time_s
+
+
+def measure_single(repeats: int) -> dict:
+    paper, lqr = RunConfig(), RunConfig(controller=ControllerParams("lqr"))
+    steps = paper.n_periods * paper.rates.substeps
+    simulate(paper), simulate(lqr)  # compile (or load the cache) and build the plant
+    bare, closed, closed_lqr = [], [], []
+    for _ in range(repeats):
+        bare.append(bare_rate(steps))
+        closed.append(closed_rate(paper))
+        closed_lqr.append(closed_rate(lqr))
+    model = cached_plant(paper.plant, paper.rates).model
+    return {
+        "bare_steps_per_s": round(max(bare)),
+        "closed_loop_steps_per_s": round(max(closed)),
+        "closed_loop_lqr_steps_per_s": round(max(closed_lqr)),
+        "ratio": round(max(closed) / max(bare), 3),
+        "ratio_lqr": round(max(closed_lqr) / max(bare), 3),
+        "ratio_median": round(statistics.median(c / b for c, b in zip(closed, bare)), 3),
+        "realtime_factor": round(max(closed) / paper.rates.physics_hz, 1),
+        "repeats": repeats,
+        "model": {"nq": model.nq, "nv": model.nv, "nu": model.nu, "physics_hz": paper.rates.physics_hz, "control_hz": paper.rates.control_hz},
+    }
+
+
+def measure_sweep(repeats: int) -> dict:
+    """The paper grid (125 x pitch, roll x 20 s) through the sweep's runner on every core."""
+    from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepSettings, execute, plan
+
+    cores = os.cpu_count() or 1
+    specs = plan(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS)
+    steps = sum(s.config.n_periods * s.config.rates.substeps for s in specs)
+    execute(specs[:4], workers=cores)  # compile or load the batched loop
+    walls, parallel, bares = [], [], []
+    rows: list[dict] = []
+    for _ in range(repeats):
+        parallel.append(parallel_bare_rate(cores))
+        bares.append(bare_rate(200_000))
+        t0 = time.perf_counter()
+        rows = execute(specs, workers=cores)
+        walls.append(time.perf_counter() - t0)
+    wall, par, bare = min(walls), max(parallel), max(bares)
+    return {
+        "grid_runs": len(specs),
+        "completed": sum(not r["diverged"] for r in rows),
+        "cores": cores,
+        "physics_steps": steps,
+        "parallel_bare_steps_per_s": round(par),
+        "wall_s": round(wall, 3),
+        "ratio_parallel_bare": round(wall / (steps / par), 3),
+        "ratio": round(wall / (steps / (cores * bare)), 3),
+        "repeats": repeats,
+    }
+
+
+def measure_start() -> dict:
+    """Whole `hover-twin run` processes: with an empty numba cache (as after a fresh install), then with it filled."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": str(ROOT)}
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "hover_twin", "run"], env=env, check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+    return {"cold_start_s": round(times[0], 2), "warm_start_s": round(min(times[1:]), 2)}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=11)
+    parser.add_argument("--quick", action="store_true", help="3 repeats of the single run, 1 of the rest")
     args = parser.parse_args(argv)
-    config = RunConfig()
-    model = cached_plant(config.plant, config.rates).model
-    steps = config.n_periods * config.rates.substeps
-    simulate(config)  # warm up caches and the compiled plant
-    bare, closed, realtime, ratios = [], [], [], []
-    for _ in range(args.repeats):
-        b = bare_rate(steps)
-        c, rt = closed_loop(config)
-        bare.append(b)
-        closed.append(c)
-        realtime.append(rt)
-        ratios.append(c / b)
-    figures = {
-        "bare_steps_per_s": round(max(bare)),
-        "closed_loop_steps_per_s": round(max(closed)),
-        "ratio": round(max(closed) / max(bare), 3),
-        "ratio_median": round(statistics.median(ratios), 3),
-        "realtime_factor": round(max(realtime), 1),
-        "repeats": args.repeats,
-        "model": {"nq": model.nq, "nv": model.nv, "nu": model.nu, "physics_hz": config.rates.physics_hz, "control_hz": config.rates.control_hz},
-    }
+    repeats = 3 if args.quick else args.repeats
+    figures = measure_single(repeats)
     print(f"bare mj_step:      {figures['bare_steps_per_s']:>9,} steps/s")
-    print(f"closed loop:       {figures['closed_loop_steps_per_s']:>9,} steps/s ({figures['realtime_factor']}x real time)")
-    print(f"ratio:             {figures['ratio']:.3f} (fastest of {args.repeats} each; median of the ratios {figures['ratio_median']:.3f}; target >= 0.6)")
-    for name in ("recording", "sweep"):
-        section = _optional_section(name)
-        if section:
-            figures[name] = section
+    print(f"closed loop paper: {figures['closed_loop_steps_per_s']:>9,} steps/s ({figures['realtime_factor']}x real time)")
+    print(f"closed loop LQR:   {figures['closed_loop_lqr_steps_per_s']:>9,} steps/s")
+    print(f"ratio:             {figures['ratio']:.3f}, LQR {figures['ratio_lqr']:.3f} (fastest of {repeats}; target >= 0.85)")
+    figures.update(measure_start())
+    print(f"start: cold {figures['cold_start_s']} s (target <= 15), warm {figures['warm_start_s']} s (target <= 1.5)")
+    figures["sweep"] = measure_sweep(1 if args.quick else 3)
+    print("sweep: " + ", ".join(f"{k} = {v}" for k, v in figures["sweep"].items()))
+    from bench_recording import measure_recording_overhead
+
+    figures["recording"] = measure_recording_overhead()
+    print("recording: " + ", ".join(f"{k} = {v}" for k, v in figures["recording"].items()))
     print(json.dumps(figures))
     return 0
-
-
-def _optional_section(name: str) -> dict | None:
-    """Figures of features that bring their own measurement (rerun recording, batched sweeps)."""
-    try:
-        if name == "recording":
-            from hover_twin.rerun_log import measure_recording_overhead
-
-            out = measure_recording_overhead()
-        else:
-            from hover_twin.sweep import measure_sweep_ratio  # type: ignore[attr-defined]
-
-            out = measure_sweep_ratio()
-    except ImportError:
-        return None
-    print(f"{name}: " + ", ".join(f"{k} = {v}" for k, v in out.items()))
-    return out
 
 
 if __name__ == "__main__":

@@ -262,7 +262,7 @@ def main(argv=None) -> int:
     grid_line = None
     if not args.no_grid:
         specs = plan(base, SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=("pitch", "roll"))
-        grid = execute(specs, "paper-grid", workers=0)
+        grid = execute(specs, workers=0)
         n = len(grid)
         completed = sum(r["status"] == "completed" for r in grid)
         conv = sum(r["converged"] for r in grid)

@@ -120,7 +120,7 @@ def test_one_sample_is_the_config_itself():
 
 def test_sampled_lambda_follows_the_plant():
     specs = plan(short(), SweepSettings(samples=2, thrust_coef=0.3, drag_coef=0.3), angles=(5,), scenarios=("pitch",))
-    rows = execute(specs, "h", workers=1)
+    rows = execute(specs, workers=1)
     for s, r in zip(specs, sorted(rows, key=lambda r: r["run"])):
         assert (r["lambda_1"], r["lambda_2"], r["lambda_3"]) == pytest.approx(s.config.input_gain_mismatch, rel=1e-15)
         assert r["b"] == s.config.plant.thrust_coef
@@ -132,7 +132,7 @@ def test_sampled_lambda_follows_the_plant():
 def test_rows_equal_the_single_runs_metrics():
     base = short(6.0)
     specs = plan(base, SweepSettings(), ics="diagonal", angles=(5, 25))
-    rows = sorted(execute(specs, "h", workers=1), key=lambda r: r["run"])
+    rows = sorted(execute(specs, workers=1), key=lambda r: r["run"])
     for spec, row in zip(specs, rows):
         m = compute(simulate(spec.config))
         assert row["max_error_deg"] == m.max_error_deg
@@ -144,8 +144,8 @@ def test_rows_equal_the_single_runs_metrics():
 
 def test_rows_do_not_depend_on_workers_or_batch_size():
     specs = plan(short(1.5), SweepSettings(samples=2, thrust_coef=0.2, inertia=0.1), ics="diagonal", angles=(5, 15, 25))
-    one = sorted(execute(specs, "h", workers=1), key=lambda r: r["run"])
-    two = sorted(execute(specs, "h", workers=2, max_batch=5), key=lambda r: r["run"])
+    one = sorted(execute(specs, workers=1), key=lambda r: r["run"])
+    two = sorted(execute(specs, workers=2, max_batch=5), key=lambda r: r["run"])
     assert same_rows(one, two)
 
 
@@ -153,7 +153,7 @@ def test_a_faulted_run_is_a_row_and_the_sweep_goes_on(tmp_path):
     base = short(1.0)
     bad = dataclasses.replace(base, estimates=dataclasses.replace(base.estimates, thrust_coef=1e-320))
     specs = [sw.RunSpec(0, "pitch", (5.0,) * 3, 0, 0, base), sw.RunSpec(1, "pitch", (5.0,) * 3, 0, 0, bad)]
-    rows = sorted(execute(specs, "h", workers=1), key=lambda r: r["run"])
+    rows = sorted(execute(specs, workers=1), key=lambda r: r["run"])
     assert rows[0]["status"] == "completed"
     assert rows[1]["status"] == "controller fault" and rows[1]["diverged"] and "non-finite" in rows[1]["message"]
     assert "controller fault" in summarize(rows)
@@ -180,7 +180,7 @@ def test_output_roundtrip_and_resume(tmp_path, suffix, monkeypatch):
         ran.extend(s.index for s in specs)
         return real(specs, *args, **kwargs)
 
-    monkeypatch.setattr(sw, "run_unit", counting)
+    monkeypatch.setattr(sw.runner, "run_unit", counting)
     resumed = run_sweep(base, settings, angles=(5, 10, 15), out=out2, resume=True, workers=1)
     assert sorted(ran) == [3, 4, 5] and resumed.resumed == 3
     assert same_rows(read_rows(out2), rows)
@@ -220,11 +220,11 @@ def test_interrupt_keeps_the_finished_batches(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(specs, *args, **kwargs)
 
-    monkeypatch.setattr(sw, "run_unit", interrupted_second)
+    monkeypatch.setattr(sw.runner, "run_unit", interrupted_second)
     outcome = run_sweep(base, SweepSettings(), angles=(5, 10, 15, 20), out=out, workers=1, max_batch=4)
     assert outcome.interrupted and len(outcome.rows) == 4
     assert not out.exists() and len(read_rows(part_path(out))) == 4
-    monkeypatch.setattr(sw, "run_unit", real)
+    monkeypatch.setattr(sw.runner, "run_unit", real)
     done = run_sweep(base, SweepSettings(), angles=(5, 10, 15, 20), out=out, resume=True, workers=1, max_batch=4)
     assert len(done.rows) == 8 and done.resumed == 4 and out.exists()
 
@@ -297,7 +297,7 @@ HEADROOM, FLOOR = 1.05, 0.8
 
 @pytest.fixture(scope="module")
 def family_rows():
-    rows = execute(plan(RunConfig(), SweepSettings(), ics="diagonal"), "family", workers=0)
+    rows = execute(plan(RunConfig(), SweepSettings(), ics="diagonal"), workers=0)
     return {(r["scenario"], int(r["roll0_deg"])): r for r in rows}
 
 
@@ -334,7 +334,7 @@ def test_family_tracking_bounds(family_rows, key):
 def test_family_bounds_catch_a_changed_loop(change):
     # the band can fail: each of these changes takes at least half of the family out of it
     # (switching the 10 % noise off does not: it leaves every run inside)
-    rows = execute(plan(build_config(change), SweepSettings(), ics="diagonal"), "changed", workers=0)
+    rows = execute(plan(build_config(change), SweepSettings(), ics="diagonal"), workers=0)
     outside = [r for r in rows if family_violations(r, (r["scenario"], int(r["roll0_deg"])))]
     assert len(outside) >= 5, [(r["scenario"], r["roll0_deg"]) for r in rows if r not in outside]
 
@@ -345,7 +345,7 @@ GRID_WORST = {"max_error_deg": 13.338, "rms_error_deg": 3.765, "tail_max_error_d
 
 @pytest.mark.slow
 def test_full_grid_worst_case():
-    rows = execute(plan(RunConfig(), SweepSettings(), ics="grid"), "grid", workers=0)
+    rows = execute(plan(RunConfig(), SweepSettings(), ics="grid"), workers=0)
     assert len(rows) == 250 and all(r["status"] == "completed" for r in rows)
     for name, measured in GRID_WORST.items():
         worst = max(r[name] for r in rows)

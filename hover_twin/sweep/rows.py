@@ -1,0 +1,151 @@
+"""The sweep's rows: the one schema, a run's row, and the output files (.parquet, .csv)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..metrics import compute
+from ..output import OutputError, atomic_path
+from ..result import ExitStatus, SimResult
+from .plan import RunSpec
+
+TAIL_FRACTION = 0.25
+CONVERGED_DEG = 5.0
+
+
+def tail_error_deg(result) -> float:
+    """Max error angle over the last quarter of the run (nan if it has no rows)."""
+    n = result.n
+    tail = result.error_angle_deg[int((1 - TAIL_FRACTION) * n) :] if n else np.empty(0)
+    return float(np.max(tail)) if tail.size else float("nan")
+
+
+def converged(result) -> bool:
+    """Completed, and the error angle stayed below CONVERGED_DEG over the last quarter of the run."""
+    return result.status is ExitStatus.COMPLETED and result.n > 0 and tail_error_deg(result) < CONVERGED_DEG
+
+
+# The one schema: (name, Arrow type, value from the run's spec s, result r and metrics m)
+COLUMNS: tuple[tuple[str, str, Callable], ...] = (
+    ("run", "int64", lambda s, r, m: s.index),
+    ("scenario", "string", lambda s, r, m: s.scenario),
+    ("controller", "string", lambda s, r, m: s.config.controller.name),
+    ("roll0_deg", "float64", lambda s, r, m: s.initial_deg[0]),
+    ("pitch0_deg", "float64", lambda s, r, m: s.initial_deg[1]),
+    ("yaw0_deg", "float64", lambda s, r, m: s.initial_deg[2]),
+    ("sample", "int64", lambda s, r, m: s.sample),
+    ("seed", "uint64", lambda s, r, m: s.config.sensor.seed),
+    ("b", "float64", lambda s, r, m: s.config.plant.thrust_coef),
+    ("d", "float64", lambda s, r, m: s.config.plant.drag_coef),
+    ("Kv", "float64", lambda s, r, m: s.config.plant.voltage_const),
+    ("l", "float64", lambda s, r, m: s.config.plant.arm_length),
+    ("J_x", "float64", lambda s, r, m: s.config.plant.inertia[0]),
+    ("J_y", "float64", lambda s, r, m: s.config.plant.inertia[1]),
+    ("J_z", "float64", lambda s, r, m: s.config.plant.inertia[2]),
+    ("J_r", "float64", lambda s, r, m: s.config.plant.rotor_inertia),
+    ("motor_tau_s", "float64", lambda s, r, m: s.config.plant.motor_time_constant),
+    ("lambda_1", "float64", lambda s, r, m: s.config.input_gain_mismatch[0]),
+    ("lambda_2", "float64", lambda s, r, m: s.config.input_gain_mismatch[1]),
+    ("lambda_3", "float64", lambda s, r, m: s.config.input_gain_mismatch[2]),
+    ("status", "string", lambda s, r, m: r.status.value),
+    ("message", "string", lambda s, r, m: r.message),
+    ("diverged", "bool_", lambda s, r, m: r.status is not ExitStatus.COMPLETED),
+    ("saturated", "bool_", lambda s, r, m: m.saturated_fraction > 0),
+    ("max_error_deg", "float64", lambda s, r, m: m.max_error_deg),
+    ("rms_error_deg", "float64", lambda s, r, m: m.rms_error_deg),
+    ("max_roll_error_deg", "float64", lambda s, r, m: m.max_axis_error_deg[0]),
+    ("max_pitch_error_deg", "float64", lambda s, r, m: m.max_axis_error_deg[1]),
+    ("max_yaw_error_deg", "float64", lambda s, r, m: m.max_axis_error_deg[2]),
+    ("rms_roll_error_deg", "float64", lambda s, r, m: m.rms_axis_error_deg[0]),
+    ("rms_pitch_error_deg", "float64", lambda s, r, m: m.rms_axis_error_deg[1]),
+    ("rms_yaw_error_deg", "float64", lambda s, r, m: m.rms_axis_error_deg[2]),
+    ("settling_time_s", "float64", lambda s, r, m: m.settling_time_s),
+    ("converged", "bool_", lambda s, r, m: converged(r)),
+    ("tail_max_error_deg", "float64", lambda s, r, m: tail_error_deg(r)),
+    ("min_voltage_V", "float64", lambda s, r, m: m.min_voltage_V),
+    ("max_voltage_V", "float64", lambda s, r, m: m.max_voltage_V),
+    ("saturated_fraction", "float64", lambda s, r, m: m.saturated_fraction),
+    ("sat_fraction_1", "float64", lambda s, r, m: m.saturated_fraction_per_motor[0]),
+    ("sat_fraction_2", "float64", lambda s, r, m: m.saturated_fraction_per_motor[1]),
+    ("sat_fraction_3", "float64", lambda s, r, m: m.saturated_fraction_per_motor[2]),
+    ("sat_fraction_4", "float64", lambda s, r, m: m.saturated_fraction_per_motor[3]),
+    ("duration_s", "float64", lambda s, r, m: m.duration_s),
+    ("plan_hash", "string", lambda s, r, m: s.plan_hash),
+)
+COLUMN_NAMES = tuple(name for name, _, _ in COLUMNS)
+
+
+def arrow_schema():
+    import pyarrow as pa
+
+    return pa.schema([(name, getattr(pa, kind)()) for name, kind, _ in COLUMNS])
+
+
+def result_row(spec: RunSpec, result: SimResult) -> dict:
+    """The row of one finished run, in COLUMNS order."""
+    m = compute(result)
+    return {name: value(spec, result, m) for name, _, value in COLUMNS}
+
+
+def output_format(path: Path) -> str:
+    """"parquet" or "csv", from the name (a PATH.part has the format of PATH)."""
+    path = Path(path)
+    if path.suffix == ".part":
+        path = path.with_suffix("")
+    suffix = path.suffix.lower()
+    if suffix not in (".parquet", ".csv"):
+        raise OutputError(f"--out: expected a .parquet or .csv path, got {path}")
+    return suffix[1:]
+
+
+def part_path(path: Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".part")
+
+
+def write_rows(rows: list[dict], path: Path, fmt: str) -> None:
+    """All rows, sorted by run, to ``path`` atomically (temporary name, then rename)."""
+    import pyarrow as pa
+
+    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["run"]), schema=arrow_schema())
+    with atomic_path(path) as tmp:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            pq.write_table(table, tmp)
+        else:
+            import pyarrow.csv as pcsv
+
+            pcsv.write_csv(table, tmp)
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Rows of a finished or partial output file (both are complete files: written atomically)."""
+    fmt = output_format(path)
+    schema = arrow_schema()
+    try:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(path)
+        else:
+            import pyarrow.csv as pcsv
+
+            opts = pcsv.ConvertOptions(column_types={f.name: f.type for f in schema}, strings_can_be_null=False)
+            table = pcsv.read_csv(path, convert_options=opts)
+    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
+        raise OutputError(f"--resume: cannot read {path}: {str(exc).splitlines()[0]}") from None
+    missing = [n for n in COLUMN_NAMES if n not in table.column_names]
+    if missing:
+        raise OutputError(f"--resume: {path} is not a sweep output (missing columns {', '.join(missing[:3])})")
+    rows = table.select(list(COLUMN_NAMES)).to_pylist()
+    for r in rows:  # CSV reads nan as null
+        for k, v in r.items():
+            if v is None and schema.field(k).type == "double":
+                r[k] = float("nan")
+            elif v is None and k == "message":
+                r[k] = ""
+    return rows

@@ -1,0 +1,84 @@
+"""The ``[sweep]`` table, initial angles and the paper's family."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ..config import ConfigError
+from ..params import ParameterError
+
+SPREAD_KEYS = ("thrust_coef", "drag_coef", "voltage_const", "arm_length", "inertia", "rotor_inertia", "motor_time_constant")
+ICS_MODES = ("diagonal", "grid")
+PAPER_ANGLES = (5.0, 10.0, 15.0, 20.0, 25.0)
+PAPER_SCENARIOS = ("pitch", "roll")
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """The ``[sweep]`` table."""
+
+    samples: int = 1
+    seed: int = 0
+    thrust_coef: float = 0.0
+    drag_coef: float = 0.0
+    voltage_const: float = 0.0
+    arm_length: float = 0.0
+    inertia: float = 0.0
+    rotor_inertia: float = 0.0
+    motor_time_constant: float = 0.0
+    noise_seeds: bool = True
+
+    def __post_init__(self):
+        for key in ("samples", "seed"):
+            v = getattr(self, key)
+            low = 1 if key == "samples" else 0
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ParameterError(f"sweep.{key}", f"expected a whole number >= {low}, got {v!r}")
+        for key in SPREAD_KEYS:
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v < 1:
+                raise ParameterError(f"sweep.{key}", f"expected a relative spread in [0, 1), got {v!r}")
+            object.__setattr__(self, key, float(v))
+        if not isinstance(self.noise_seeds, bool):
+            raise ParameterError("sweep.noise_seeds", f"expected true or false, got {self.noise_seeds!r}")
+
+    @property
+    def has_spread(self) -> bool:
+        return any(getattr(self, k) for k in SPREAD_KEYS)
+
+
+def sweep_settings(doc: dict | None, overrides: dict[str, Any] | None = None) -> SweepSettings:
+    """The validated ``[sweep]`` table of a parsed TOML document; errors as :class:`ConfigError`."""
+    from ..config import check_table
+
+    values = {**check_table("sweep", SweepSettings, (doc or {}).get("sweep", {})), **(overrides or {})}
+    try:
+        return SweepSettings(**values)
+    except ParameterError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def parse_angles(text: str) -> tuple[float, ...]:
+    """``START:STOP:STEP`` (inclusive STOP) or ``A,B,C`` in degrees."""
+    text = text.strip()
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not all(math.isfinite(p) for p in parts) or step <= 0 or stop < start:
+                raise ValueError
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            values = tuple(round(start + i * step, 10) for i in range(count))
+        else:
+            values = tuple(float(p) for p in text.split(","))
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError
+    except ValueError:
+        raise ConfigError(f"--angles: expected START:STOP:STEP (STEP > 0, STOP >= START) or A,B,C in degrees, got {text!r}") from None
+    if not values:
+        raise ConfigError(f"--angles: no angles in {text!r}")
+    return values
