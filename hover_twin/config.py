@@ -19,7 +19,9 @@ from typing import Any
 from .params import (
     ActuatorParams,
     ControllerParams,
+    DisturbanceParams,
     EstimateParams,
+    FaultParams,
     Gains,
     LqrParams,
     ParameterError,
@@ -40,6 +42,8 @@ TABLES: dict[str, type] = {
     "scenario": ScenarioParams,
     "controller": ControllerParams,
     "lqr": LqrParams,
+    "disturbance": DisturbanceParams,
+    "faults": FaultParams,
 }
 EXTRA_TABLES = ("sweep",)  # read by other commands; accepted here so one file serves all
 CUSTOM_ONLY = ("track_axis", "step_deg")

@@ -316,6 +316,74 @@ class LqrParams:
         return (4 * self.jeq, 2 * self.jeq, 2 * self.jeq)
 
 
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """External torques on the frame in body axes (they turn with the frame), applied every physics step."""
+
+    torque_body: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N m, constant, for torque_start <= t < torque_end
+    torque_start: float = 0.0  # s
+    torque_end: float = math.inf  # s
+    sinusoid_amplitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N m: a sin(w t + phase) per axis
+    sinusoid_frequency: float = 0.0  # w, rad/s
+    sinusoid_phase: float = 0.0  # rad
+    gust_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N m, stationary std of an Ornstein-Uhlenbeck torque
+    gust_time_constant: float = 1.0  # s, its correlation time
+
+    def __post_init__(self):
+        for key in ("torque_body", "sinusoid_amplitude"):
+            object.__setattr__(self, key, _vector3(f"disturbance.{key}", getattr(self, key), positive=False))
+        object.__setattr__(self, "gust_std", _vector(f"disturbance.gust_std", self.gust_std, 3, positive=False))
+        if min(self.gust_std) < 0:
+            raise ParameterError("disturbance.gust_std", f"expected standard deviations >= 0, got {self.gust_std!r}")
+        _finite_nonneg("disturbance.torque_start", self.torque_start)
+        end = self.torque_end
+        if not isinstance(end, (int, float)) or isinstance(end, bool) or math.isnan(end) or end < self.torque_start:
+            raise ParameterError("disturbance.torque_end", f"expected a number >= torque_start ({self.torque_start:g}) or inf, got {end!r}")
+        _finite_nonneg("disturbance.sinusoid_frequency", self.sinusoid_frequency)
+        if not isinstance(self.sinusoid_phase, (int, float)) or isinstance(self.sinusoid_phase, bool) or not math.isfinite(self.sinusoid_phase):
+            raise ParameterError("disturbance.sinusoid_phase", f"expected a finite number, got {self.sinusoid_phase!r}")
+        _finite_positive("disturbance.gust_time_constant", self.gust_time_constant)
+
+    @property
+    def active(self) -> bool:
+        return any(self.torque_body) or any(self.sinusoid_amplitude) or self.has_gust
+
+    @property
+    def has_gust(self) -> bool:
+        return any(self.gust_std)
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Injected faults: a weak motor, measurement latency, encoder dropouts."""
+
+    motor: int = 0  # 1..4: that motor's thrust and drag torque scaled by motor_efficiency; 0 = none
+    motor_efficiency: float = 1.0  # 0..1
+    motor_fault_time: float = 0.0  # s, from when
+    sensor_delay_periods: int = 0  # the controller gets the measurement of that many control periods ago
+    encoder_dropout_probability: float = 0.0  # per sample: the reading repeats the previous one
+
+    def __post_init__(self):
+        if not isinstance(self.motor, int) or isinstance(self.motor, bool) or not 0 <= self.motor <= 4:
+            raise ParameterError("faults.motor", f"expected 1..4 (or 0 for none), got {self.motor!r}")
+        e = self.motor_efficiency
+        if not isinstance(e, (int, float)) or isinstance(e, bool) or not 0.0 <= e <= 1.0:
+            raise ParameterError("faults.motor_efficiency", f"expected a number in [0, 1], got {e!r}")
+        _finite_nonneg("faults.motor_fault_time", self.motor_fault_time)
+        d = self.sensor_delay_periods
+        if not isinstance(d, int) or isinstance(d, bool) or not 0 <= d <= MAX_SENSOR_DELAY_PERIODS:
+            raise ParameterError("faults.sensor_delay_periods", f"expected a whole number in [0, {MAX_SENSOR_DELAY_PERIODS}], got {d!r}")
+        p = self.encoder_dropout_probability
+        if not isinstance(p, (int, float)) or isinstance(p, bool) or not 0.0 <= p < 1.0:
+            raise ParameterError("faults.encoder_dropout_probability", f"expected a probability in [0, 1), got {p!r}")
+
+    @property
+    def active(self) -> bool:
+        return (self.motor and self.motor_efficiency != 1.0) or self.sensor_delay_periods > 0 or self.encoder_dropout_probability > 0
+
+
+MAX_SENSOR_DELAY_PERIODS = 10_000
+
 CONTROLLERS = ("paper", "lqr")
 
 
@@ -343,6 +411,8 @@ class RunConfig:
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     controller: ControllerParams = field(default_factory=ControllerParams)
     lqr: LqrParams = field(default_factory=LqrParams)
+    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
+    faults: FaultParams = field(default_factory=FaultParams)
 
     def __post_init__(self):
         if self.plant.tilt_limited:

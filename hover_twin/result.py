@@ -5,15 +5,12 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
 from . import quat
 from .params import RunConfig
-
-if TYPE_CHECKING:
-    from .metrics import Metrics
 
 # Column layout of the raw per-period table (one row per control period, state at its start).
 COL_QUAT = slice(0, 4)  # true quat_wxyz
@@ -23,8 +20,12 @@ COL_ROTOR_SPEED = slice(11, 15)  # rad/s, rotor speed relative to the frame abou
 COL_QUAT_MEAS = slice(15, 19)  # measured quat_wxyz
 COL_VOLTAGE = slice(19, 23)  # V, applied (after the limit) over the period
 COL_SAT_MASK = 23  # bit i: motor i+1 at V_max
-COL_CONTROLLER = 24  # first controller signal
-N_STATE_COLS = 24
+COL_DISTURBANCE = slice(24, 27)  # N m, external torque on the frame in body axes at t_k ([disturbance])
+COL_FAULT_MASK = 27  # injected faults active in the period: FAULT_MOTOR | FAULT_DELAY | FAULT_DROPOUT
+COL_CONTROLLER = 28  # first controller signal (u1, u2, u3, then the controller's own)
+N_STATE_COLS = 28
+
+FAULT_MOTOR, FAULT_DELAY, FAULT_DROPOUT = 1, 2, 4  # bits of COL_FAULT_MASK
 
 
 class ExitStatus(enum.Enum):
@@ -52,7 +53,7 @@ class SimResult:
     wall_time_s: float = 0.0
     events: list[tuple[float, str]] = field(default_factory=list)  # (time_s, text)
     first_period: int = 0  # run index of the first row (> 0 for a chunk or a streamed run's tail)
-    summary: "Metrics | None" = None  # metrics over all rows of a streamed run, whose rows are not all here
+    summary: Any = None  # metrics.Metrics over all rows of a streamed run, whose rows are not all here
 
     @property
     def n(self) -> int:
@@ -85,6 +86,16 @@ class SimResult:
     @property
     def voltage_V(self) -> np.ndarray:
         return self.raw[:, COL_VOLTAGE]
+
+    @property
+    def disturbance_torque_B(self) -> np.ndarray:
+        """(n, 3) N m, the external torque on the frame in body axes at t_k."""
+        return self.raw[:, COL_DISTURBANCE]
+
+    @property
+    def fault_mask(self) -> np.ndarray:
+        """(n,) int: bits FAULT_MOTOR, FAULT_DELAY, FAULT_DROPOUT of the faults active in each period."""
+        return self.raw[:, COL_FAULT_MASK].astype(np.int64)
 
     @cached_property
     def saturated(self) -> np.ndarray:

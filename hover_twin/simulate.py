@@ -26,14 +26,13 @@ import numpy as np
 from . import quat
 from .controllers import make_controller
 from .controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
-from .core import loop
-from .core.faults import OMEGA_MAX_RAD_S, QUAT_NORM_TOLERANCE, describe, new_fault, time_fault
+from .core import binding, loop
+from .core.inputs import RunInputs, run_inputs
 from .core.mujoco_c import quiet_warnings, warning_message
-from .core.sensor import encoder_resolution, initial_measurement, noise_multipliers
+from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, new_fault, time_fault
 from .metrics import MetricsAccumulator
 from .params import PlantParams, RateParams, RunConfig
 from .plant import DEFAULT_MODEL, Plant, build_plant
-from .reference import desired_quat
 from .result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from .signals import interrupts_deferred
 
@@ -54,24 +53,6 @@ def cached_plant(plant: PlantParams, rates: RateParams, model_path: Path = DEFAU
 def initial_quat(config: RunConfig) -> tuple[float, float, float, float]:
     roll, pitch, yaw = (math.radians(a) for a in config.scenario.initial_euler_deg)
     return quat.from_euler(roll, pitch, yaw)
-
-
-class RunInputs:
-    """The reference and the noise multipliers of one run, chunk by chunk, from one seeded generator."""
-
-    def __init__(self, config: RunConfig):
-        self.config = config
-        self.rng = np.random.default_rng(config.sensor.seed)
-
-    def chunk(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray]:
-        """(k1-k0, 4) quat_des_wxyz and noise rows; call with consecutive ranges from 0."""
-        t = np.arange(k0, k1) * self.config.rates.control_dt
-        return desired_quat(self.config.scenario, t), noise_multipliers(self.rng, k1 - k0, self.config.sensor.noise)
-
-
-def run_inputs(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Reference (n, 4) and noise multipliers (n, 4) of a whole run: the rows a run sees."""
-    return RunInputs(config).chunk(0, config.n_periods)
 
 
 def is_compiled(controller) -> bool:
@@ -126,10 +107,13 @@ class ClosedLoop:
         self.table_start = 0  # run index of raw[0]
         self.events: list[tuple[float, str]] = []
         self.fault = new_fault()
-        self.q_meas = initial_measurement()
+        self.schedule = EventSchedule(config)
         self.data = plant.new_data()
         self.data.qpos[plant.pivot_qpos : plant.pivot_qpos + 4] = initial_quat(config)
         mujoco.mj_forward(plant.model, self.data)
+        self.pointers, self.sizes = binding.pointers(plant, self.data), binding.sizes(self.data)
+        self.run_params = binding.run_params(config)
+        self.run_state = binding.initial_run_state(config, self.inputs.gust0)
 
     def view(self, k0: int, k1: int, status: ExitStatus, message: str, wall_time_s: float = 0.0, summary=None) -> SimResult:
         """Rows k0..k1-1 of the run as a result (they must be in the table)."""
@@ -178,11 +162,13 @@ class ClosedLoop:
             self.table_start = k0
         i0 = k0 - self.table_start
         q_des, noise = self.inputs.chunk(k0, k1)
+        gust, dropout = self.inputs.plant_chunk(k0, k1)
         self.q_des[i0 : i0 + (k1 - k0)] = q_des
         table = self.raw[i0 : i0 + (k1 - k0)]
         with quiet_warnings():
-            m = periods(self.q_des[i0 : i0 + (k1 - k0)], noise, table)
+            m = periods(k0, self.q_des[i0 : i0 + (k1 - k0)], noise, gust, dropout, table)
         k = k0 + m
+        self.events.extend(self.schedule.due(k))
         status, message = describe(self.fault, k, dt, self._output(), self.data)
         if status is ExitStatus.COMPLETED:
             late = time_fault(self.data, k, dt, config.rates.physics_dt)
@@ -208,37 +194,39 @@ class ClosedLoop:
     def _output(self) -> int:
         return getattr(self.controller, "output", OUTPUT_VIRTUAL)
 
-    def _compiled_periods(self, q_des: np.ndarray, noise: np.ndarray, table: np.ndarray) -> int:
-        c, ctl, data, plant = self.config, self.controller, self.data, self.plant
+    def _compiled_periods(self, k0, q_des, noise, gust, dropout, table) -> int:
+        ctl = self.controller
         return loop.run_periods(
-            ctl.kind, ctl.output, ctl.params, self.ctl_state, plant.model._address, data._address,
-            data.qpos, data.qvel, data.ctrl, data.warning.number, c.rates.substeps,
-            encoder_resolution(c.sensor.counts_per_rev), self.q_meas, float(c.actuator.bias_voltage),
-            float(c.actuator.max_voltage), OMEGA_MAX_RAD_S**2, QUAT_NORM_TOLERANCE, q_des, noise, table, self.fault,
+            ctl.kind, ctl.output, ctl.params, self.ctl_state, self.pointers, self.sizes, self.run_params, self.run_state,
+            k0, q_des, noise, gust, dropout, table, self.fault,
         )  # fmt: skip
 
-    def _python_periods(self, q_des: np.ndarray, noise: np.ndarray, table: np.ndarray) -> int:
-        """The same per-period functions as the compiled loop, around a Python controller's step."""
-        c, ctl, data, plant = self.config, self.controller, self.data, self.plant
-        model, qpos, qvel, ctrl, warnings, fault = plant.model, data.qpos, data.qvel, data.ctrl, data.warning.number, self.fault
-        resolution = encoder_resolution(c.sensor.counts_per_rev)
-        bias, vmax = float(c.actuator.bias_voltage), float(c.actuator.max_voltage)
+    def _python_periods(self, k0, q_des, noise, gust, dropout, table) -> int:
+        """The per-period functions of the compiled loop, around a Python controller's step."""
+        ctl, data, plant, fault = self.controller, self.data, self.plant, self.fault
+        qpos, qvel, ctrl, warnings = data.qpos, data.qvel, data.ctrl, data.warning.number
+        rp, rs = self.run_params, self.run_state
+        bias, vmax, substeps = rp[loop.R_BIAS], rp[loop.R_VMAX], int(rp[loop.R_SUBSTEPS])
         output = self._output()
         width = 3 if output == OUTPUT_VIRTUAL else 4
-        cmd, voltage_V, u, scratch = np.zeros(4), np.empty(4), np.empty(3), np.empty(4)
-        omega_max_sq, substeps = OMEGA_MAX_RAD_S**2, c.rates.substeps
+        cmd, voltage_V, u, scratch, torque = np.zeros(4), np.empty(4), np.empty(3), np.empty(4), np.zeros(3)
+        ptr_model, ptr_data = self.pointers[loop.P_MODEL], self.pointers[loop.P_DATA]
         for k in range(q_des.shape[0]):
-            if not loop.check_state(qpos, qvel, omega_max_sq, QUAT_NORM_TOLERANCE, fault):
+            k_run = k0 + k
+            if not loop.check_state(qpos, qvel, rp[loop.R_OMEGA_MAX_SQ], rp[loop.R_NORM_TOL], fault):
                 return k
-            loop.sense(qpos, noise[k], resolution, self.q_meas)
-            out = ctl.step(tuple(self.q_meas.tolist()), tuple(q_des[k].tolist()))
+            bits, slot = loop.sense(k_run, qpos, noise[k], dropout[k : k + 1], rp, rs)
+            q_meas = rs[loop.S_RING + 4 * slot : loop.S_RING + 4 * slot + 4]
+            out = ctl.step(tuple(q_meas.tolist()), tuple(q_des[k].tolist()))
             cmd[:width] = out[:width]
             mask = loop.command(output, cmd, bias, vmax, voltage_V, u, scratch, fault)
             if mask < 0:
                 return k
-            loop.record(table[k], qpos, qvel, self.q_meas, voltage_V, mask, u, np.asarray(out[width:], dtype=np.float64))
-            loop.apply(ctrl, voltage_V)
-            mujoco.mj_step(model, data, substeps)
+            loop.first_torque(k_run, rp, rs, torque)
+            bits |= loop.apply(ctrl, voltage_V, k_run, rp)
+            loop.record(table[k], qpos, qvel, q_meas, voltage_V, mask, u, np.asarray(out[width:], dtype=np.float64), torque, bits)
+            gusts = gust[k * substeps : (k + 1) * substeps] if gust.shape[0] else gust
+            loop.physics(ptr_model, ptr_data, data.qfrc_applied, k_run, rp, rs, gusts, torque)
             if loop.warned(warnings):
                 fault[0] = loop.PHYSICS_WARNING
                 return k + 1

@@ -24,10 +24,10 @@ from ..controllers import make_controller
 from ..params import RunConfig
 from ..plant import Plant
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
-from . import loop
-from .faults import OMEGA_MAX_RAD_S, QUAT_NORM_TOLERANCE, describe, time_fault
-from .mujoco_c import quiet_warnings
-from .sensor import encoder_resolution, initial_measurement
+from . import binding, loop
+from .inputs import RunInputs
+from .mujoco_c import quiet_warnings, warning_message
+from .status import EventSchedule, describe, time_fault
 
 DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
 
@@ -46,6 +46,8 @@ def group_key(config: RunConfig) -> tuple:
         config.n_periods,
         config.sensor.counts_per_rev,
         config.controller.name,
+        config.disturbance.has_gust,  # the same input arrays for every run of a batch
+        config.faults.encoder_dropout_probability > 0,
     )
 
 
@@ -61,7 +63,7 @@ class BatchRun:
     """A group of runs with equal :func:`group_key`, advanced together. Use once."""
 
     def __init__(self, configs: Sequence[RunConfig], plants: Sequence[Plant] | None = None, *, nthread: int = 0):
-        from ..simulate import cached_plant, initial_quat, run_inputs
+        from ..simulate import cached_plant, initial_quat
 
         if not configs:
             raise ValueError("no runs")
@@ -80,36 +82,32 @@ class BatchRun:
         self.ncols = N_STATE_COLS + len(self.names)
         self.params = np.ascontiguousarray(np.stack([c.params for c in ctls]))
         self.states = np.ascontiguousarray(np.stack([c.initial_state() for c in ctls]))
-        self.q_meas = np.stack([initial_measurement() for _ in configs])
-        self.bias = np.array([float(c.actuator.bias_voltage) for c in configs])
-        self.vmax = np.array([float(c.actuator.max_voltage) for c in configs])
-        self.resolution = encoder_resolution(c0.sensor.counts_per_rev)
-        # inputs depend on the scenario, the rates and the sensor only: runs that share them share one draw
-        inputs: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        # inputs depend on the scenario, the rates, the sensor, the disturbance and the faults only:
+        # runs that share them (a grid with one seed) share one draw
+        inputs: dict[tuple, tuple] = {}
         for c in configs:
-            key = (c.scenario, c.rates, c.sensor)
+            key = (c.scenario, c.rates, c.sensor, c.disturbance, c.faults)
             if key not in inputs:
-                inputs[key] = run_inputs(c)
-        q_des, noise = zip(*(inputs[(c.scenario, c.rates, c.sensor)] for c in configs))
+                source = RunInputs(c)
+                inputs[key] = (*source.chunk(0, self.n), *source.plant_chunk(0, self.n), source.gust0)
+        q_des, noise, gust, dropout, gust0 = zip(*(inputs[(c.scenario, c.rates, c.sensor, c.disturbance, c.faults)] for c in configs))
         self.q_des_runs = list(q_des)
         self.q_des = np.ascontiguousarray(np.stack(q_des))  # (nsim, n, 4)
         self.noise = np.ascontiguousarray(np.stack(noise))
+        self.gust_normals = np.ascontiguousarray(np.stack(gust))  # (nsim, n substeps or 0, 3)
+        self.dropout = np.ascontiguousarray(np.stack(dropout))  # (nsim, n or 0)
         self.data = [p.new_data() for p in self.plants]
         for d, p, c in zip(self.data, self.plants, configs):
             d.qpos[p.pivot_qpos : p.pivot_qpos + 4] = initial_quat(c)
             mujoco.mj_forward(p.model, d)
-        self.pointers = np.array(
-            [
-                [p.model._address, d._address, d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data, d.warning.number.ctypes.data]
-                for p, d in zip(self.plants, self.data)
-            ],
-            dtype=np.uintp,
-        )
-        d0 = self.data[0]
-        warn = d0.warning.number
-        self.sizes = np.array([d0.qpos.size, d0.qvel.size, d0.ctrl.size, warn.size, warn.strides[0] // warn.itemsize], dtype=np.int64)
+        self.pointers = np.stack([binding.pointers(p, d) for p, d in zip(self.plants, self.data)])
+        self.sizes = binding.sizes(self.data[0])
+        self.run_params = np.stack([binding.run_params(c) for c in configs])
+        width = max(loop.run_state_size(c.faults.sensor_delay_periods) for c in configs)
+        self.run_states = np.stack([binding.initial_run_state(c, g, width) for c, g in zip(configs, gust0)])
+        self.schedules = [EventSchedule(c) for c in configs]
         self.faults = np.zeros((self.nsim, loop.N_FAULT))
-        self.run_states = [_RunState() for _ in configs]
+        self.status = [_RunState() for _ in configs]
         self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
 
@@ -137,21 +135,19 @@ class BatchRun:
         while k0 < self.n and active.any():
             k1 = min(k0 + chunk, self.n)
             loop.run_batch_periods(
-                self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.rates.substeps,
-                self.resolution, self.q_meas, self.bias, self.vmax, OMEGA_MAX_RAD_S**2, QUAT_NORM_TOLERANCE,
-                self.q_des, self.noise, self.raw, self.faults, active, k0, k1, done,
+                self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.run_params, self.run_states,
+                self.q_des, self.noise, self.gust_normals, self.dropout, self.raw, self.faults, active, k0, k1, done,
             )  # fmt: skip
             for i in np.nonzero(active)[0].tolist():
-                st = self.run_states[i]
+                st = self.status[i]
                 k = int(done[i])
+                self.events[i].extend(self.schedules[i].due(k))
                 status, message = describe(self.faults[i], k, dt, self.output, self.data[i])
                 if status is ExitStatus.COMPLETED:
                     late = time_fault(self.data[i], k, dt, physics_dt)
                     if late is not None:
                         status, message = late
                 elif int(self.faults[i, 0]) == loop.PHYSICS_WARNING:
-                    from .mujoco_c import warning_message
-
                     self.events[i].append((k * dt, f"MuJoCo: {warning_message(self.data[i])}"))
                 if not st.sat_seen and k > k0:
                     sat = self.raw[i, k0:k, COL_SAT_MASK]
@@ -167,7 +163,7 @@ class BatchRun:
             k0 = k1
 
     def result(self, i: int, wall_time_s: float = 0.0, *, copy: bool = True) -> SimResult:
-        st = self.run_states[i]
+        st = self.status[i]
         events = self.events[i]
         if st.message:
             events.append((st.rows * self.rates.control_dt, f"{st.status.value}: {st.message}"))

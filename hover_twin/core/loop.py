@@ -1,15 +1,22 @@
 """The compiled closed loop: one control period after another, calling MuJoCo's ``mj_step`` itself.
 
-Per period k: check the true state (|omega_B|, |q|), measure, run the controller, form the
-voltages, check the command, record row k (state at t_k, then what was measured and commanded),
-write ctrl (held over the period: zero-order hold), step the physics ``substeps`` times, read
+Per period k: check the true state (|omega_B|, |q|), sample the encoders (unless the sample drops
+out), pick the measurement the controller gets (``sensor_delay_periods`` old), run the controller,
+form the voltages, check the command, record row k (state at t_k, then what was measured and
+commanded), write ctrl (held over the period: zero-order hold; a faulty motor's thrust scaled),
+then per physics step the disturbance torque into ``qfrc_applied`` and ``mj_step``; then read
 MuJoCo's warning counters. A fault ends the run at that period with a code in ``fault``; the
-message is formed once, in :mod:`hover_twin.core.faults`, for single runs and batches alike.
+message is formed once, in :mod:`hover_twin.core.status`, for every driver.
 
 :func:`run_periods` advances one run over a chunk of periods; :func:`run_batch_periods` advances
-many, each on its own MjData, in threads (``prange``); both call the same per-period functions, so
+many, each on its own MjData, in threads (``prange``); both use the same per-period functions, so
 a run gives the same rows alone and in any batch. :func:`sense`, :func:`command`, :func:`record`
 are also called one at a time by the loop of a plain-Python controller.
+
+A run is described to compiled code by a few arrays (layouts below): ``pointers`` (MjModel,
+MjData and the MjData arrays the loop touches), ``sizes``, ``run_params`` (sensor, limits,
+checks, rates, injected faults, disturbance) and ``run_state`` (the last encoder sample, the gust,
+the delay line), besides the controller's own params and state.
 """
 
 from __future__ import annotations
@@ -22,8 +29,9 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from ..controllers import dispatch
-from ..result import COL_CONTROLLER, N_STATE_COLS
+from ..result import COL_CONTROLLER, COL_DISTURBANCE, COL_FAULT_MASK, COL_SAT_MASK, FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR
 from .actuator import actuate
+from .disturbance import D_ON, advance_gust, torque_B
 from .mujoco_c import mj_step
 from .sensor import measure
 
@@ -34,6 +42,21 @@ N_FAULT = 5
 MAX_SANE_VOLTAGE_SUM = 1e5
 N_U = 3
 COL_INTERNALS = COL_CONTROLLER + N_U
+
+# pointers: MjModel, MjData, then MjData's qpos, qvel, ctrl, warning counters, qfrc_applied
+P_MODEL, P_DATA, P_QPOS, P_QVEL, P_CTRL, P_WARN, P_QFRC, N_POINTERS = 0, 1, 2, 3, 4, 5, 6, 7
+# sizes: nq, nv, nu, number of warning counters, their stride in int32
+Z_NQ, Z_NV, Z_NU, Z_NWARN, Z_WSTRIDE, N_SIZES = 0, 1, 2, 3, 4, 5
+# run_params
+R_RESOLUTION, R_BIAS, R_VMAX, R_OMEGA_MAX_SQ, R_NORM_TOL, R_DT, R_PHYSICS_DT, R_SUBSTEPS = 0, 1, 2, 3, 4, 5, 6, 7
+R_MOTOR, R_EFFICIENCY, R_FAULT_PERIOD, R_DELAY, R_DROPOUT = 8, 9, 10, 11, 12  # motor 0-based, -1: none
+R_DIST = 16  # disturbance_params from here
+# run_state: the last encoder sample (quat_wxyz), the gust torque, the delay line of samples
+S_SAMPLE, S_GUST, S_RING = 0, 4, 7
+
+
+def run_state_size(delay_periods: int) -> int:
+    return S_RING + 4 * (delay_periods + 1)
 
 
 @intrinsic
@@ -64,13 +87,29 @@ def check_state(qpos, qvel, omega_max_sq, norm_tolerance, fault):
 
 
 @njit(cache=True)
-def sense(qpos, noise, resolution_rad, q_meas):
-    measure(qpos[0], qpos[1], qpos[2], qpos[3], noise, resolution_rad, q_meas)
+def sense(k_run, qpos, noise, dropout, run_params, run_state):
+    """Sample the encoders into the delay line; returns the fault bits and the row of the ring the
+    controller gets (quat_wxyz in run_state[S_RING + 4 row : ...])."""
+    sample = run_state[S_SAMPLE : S_SAMPLE + 4]
+    bits = 0
+    if dropout.shape[0] > 0 and dropout[0] < run_params[R_DROPOUT]:
+        bits |= FAULT_DROPOUT  # the encoders repeat their last reading
+    else:
+        measure(qpos[0], qpos[1], qpos[2], qpos[3], noise, run_params[R_RESOLUTION], sample)
+    delay = int(run_params[R_DELAY])
+    ring = delay + 1
+    slot = k_run % ring
+    for i in range(4):
+        run_state[S_RING + 4 * slot + i] = sample[i]
+    if delay > 0:
+        bits |= FAULT_DELAY
+        slot = max(k_run - delay, 0) % ring  # before the first delayed sample: the first one
+    return bits, slot
 
 
 @njit(cache=True)
 def command(output, cmd, bias_voltage, max_voltage, voltage_V, u, scratch, fault):
-    """Voltages of a controller command; False (and the fault) for a non-finite or absurd one."""
+    """Voltages of a controller command; -1 (and the fault) for a non-finite or absurd one, else the saturation mask."""
     mask = actuate(output, cmd, bias_voltage, max_voltage, voltage_V, u, scratch)
     if not voltage_V[0] + voltage_V[1] + voltage_V[2] + voltage_V[3] < MAX_SANE_VOLTAGE_SUM:  # also False for NaN
         fault[0] = CONTROLLER_FAULT
@@ -81,9 +120,8 @@ def command(output, cmd, bias_voltage, max_voltage, voltage_V, u, scratch, fault
 
 
 @njit(cache=True)
-def record(row, qpos, qvel, q_meas, voltage_V, mask, u, internals):
-    """Row layout of :mod:`hover_twin.result`: quat, rotor angles, omega_B, rotor speeds, measured
-    quat, V, mask, u, the controller's internals."""
+def record(row, qpos, qvel, q_meas, voltage_V, mask, u, internals, torque, fault_bits):
+    """Row layout of :mod:`hover_twin.result`."""
     nq = qpos.shape[0]
     for i in range(4):
         row[i] = qpos[i]
@@ -93,20 +131,28 @@ def record(row, qpos, qvel, q_meas, voltage_V, mask, u, internals):
         row[19 + i] = voltage_V[i]
     for i in range(3):
         row[8 + i] = qvel[i]
+        row[COL_DISTURBANCE.start + i] = torque[i]
         row[COL_CONTROLLER + i] = u[i]
-    row[N_STATE_COLS - 1] = mask
+    row[COL_SAT_MASK] = mask
+    row[COL_FAULT_MASK] = fault_bits
     for i in range(internals.shape[0]):
         row[COL_INTERNALS + i] = internals[i]
 
 
 @njit(cache=True)
-def apply(ctrl, voltage_V):
-    """ctrl = V_i^2 for the thrust actuators, then V_i for the spin servos when the model has them."""
+def apply(ctrl, voltage_V, k_run, run_params):
+    """ctrl = V_i^2 for the thrust actuators (a faulty motor's scaled), then V_i for the spin servos
+    when the model has them; returns the motor-fault bit."""
     for i in range(4):
         ctrl[i] = voltage_V[i] * voltage_V[i]
     if ctrl.shape[0] >= 8:
         for i in range(4):
             ctrl[4 + i] = voltage_V[i]
+    motor = int(run_params[R_MOTOR])
+    if motor >= 0 and k_run >= run_params[R_FAULT_PERIOD]:
+        ctrl[motor] *= run_params[R_EFFICIENCY]  # thrust and drag torque, through the actuator's gear
+        return FAULT_MOTOR
+    return 0
 
 
 @njit(cache=True)
@@ -118,29 +164,70 @@ def warned(warning_numbers):
 
 
 @njit(cache=True)
-def run_periods(
-    kind, output, params, state, model_ptr, data_ptr, qpos, qvel, ctrl, warning_numbers, substeps,
-    resolution_rad, q_meas, bias_voltage, max_voltage, omega_max_sq, norm_tolerance, q_des, noise, rows, fault,
-):  # fmt: skip
-    """Advance one run over len(q_des) periods; returns how many rows are complete (``fault`` says why fewer)."""
+def physics(model_ptr, data_ptr, qfrc, k_run, run_params, run_state, gust_normals, torque):
+    """The physics steps of one period, the disturbance torque written before each."""
+    substeps = int(run_params[R_SUBSTEPS])
+    dist = run_params[R_DIST:]
+    gust = run_state[S_GUST : S_GUST + 3]
+    on = dist[D_ON] != 0.0
+    gusty = gust_normals.shape[0] > 0
+    for s in range(substeps):
+        if on:
+            step = k_run * substeps + s
+            torque_B(dist, step, step * run_params[R_PHYSICS_DT], gust, torque)
+            for i in range(3):
+                qfrc[i] = torque[i]
+        mj_step(model_ptr, data_ptr)
+        if gusty:
+            advance_gust(dist, gust, gust_normals[s])
+
+
+@njit(cache=True)
+def first_torque(k_run, run_params, run_state, torque):
+    """The disturbance torque at the start of period k_run (for its row)."""
+    dist = run_params[R_DIST:]
+    if dist[D_ON] != 0.0:
+        step = k_run * int(run_params[R_SUBSTEPS])
+        torque_B(dist, step, step * run_params[R_PHYSICS_DT], run_state[S_GUST : S_GUST + 3], torque)
+
+
+@njit(cache=True)
+def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params, run_state, k0, q_des, noise, gust_normals, dropout, rows, fault):
+    """Advance one run over len(q_des) periods from period k0; returns how many rows are complete
+    (``fault`` says why fewer). ``gust_normals`` has substeps rows per period (or none), ``dropout``
+    one uniform per period (or none)."""
+    qpos = carray(_as_pointer(pointers[P_QPOS]), (sizes[Z_NQ],), np.float64)
+    qvel = carray(_as_pointer(pointers[P_QVEL]), (sizes[Z_NV],), np.float64)
+    ctrl = carray(_as_pointer(pointers[P_CTRL]), (sizes[Z_NU],), np.float64)
+    qfrc = carray(_as_pointer(pointers[P_QFRC]), (sizes[Z_NV],), np.float64)
+    wstride = sizes[Z_WSTRIDE]
+    warnings = carray(_as_pointer(pointers[P_WARN]), ((sizes[Z_NWARN] - 1) * wstride + 1,), np.int32)[::wstride]
+    model_ptr, data_ptr = pointers[P_MODEL], pointers[P_DATA]
+    substeps = int(run_params[R_SUBSTEPS])
+    omega_max_sq, norm_tol = run_params[R_OMEGA_MAX_SQ], run_params[R_NORM_TOL]
+    bias, vmax = run_params[R_BIAS], run_params[R_VMAX]
     cmd = np.zeros(4)
     internals = np.zeros(rows.shape[1] - COL_INTERNALS)
     voltage_V = np.empty(4)
     u = np.empty(N_U)
     scratch = np.empty(4)
+    torque = np.zeros(3)
+    gusty = gust_normals.shape[0] > 0
     for k in range(q_des.shape[0]):
-        if not check_state(qpos, qvel, omega_max_sq, norm_tolerance, fault):
+        k_run = k0 + k
+        if not check_state(qpos, qvel, omega_max_sq, norm_tol, fault):
             return k
-        sense(qpos, noise[k], resolution_rad, q_meas)
-        dispatch.step(kind, params, state, q_meas, q_des[k], cmd, internals)
-        mask = command(output, cmd, bias_voltage, max_voltage, voltage_V, u, scratch, fault)
+        bits, slot = sense(k_run, qpos, noise[k], dropout[k : k + 1], run_params, run_state)
+        q_meas = run_state[S_RING + 4 * slot : S_RING + 4 * slot + 4]
+        dispatch.step(kind, ctl_params, ctl_state, q_meas, q_des[k], cmd, internals)
+        mask = command(output, cmd, bias, vmax, voltage_V, u, scratch, fault)
         if mask < 0:
             return k
-        record(rows[k], qpos, qvel, q_meas, voltage_V, mask, u, internals)
-        apply(ctrl, voltage_V)
-        for _ in range(substeps):
-            mj_step(model_ptr, data_ptr)
-        if warned(warning_numbers):  # MuJoCo warned inside this period (and may have reset): row k stands
+        first_torque(k_run, run_params, run_state, torque)
+        bits |= apply(ctrl, voltage_V, k_run, run_params)
+        record(rows[k], qpos, qvel, q_meas, voltage_V, mask, u, internals, torque, bits)
+        physics(model_ptr, data_ptr, qfrc, k_run, run_params, run_state, gust_normals[k * substeps : (k + 1) * substeps] if gusty else gust_normals, torque)
+        if warned(warnings):  # MuJoCo warned inside this period (and may have reset): row k stands
             fault[0] = PHYSICS_WARNING
             return k + 1
     return q_des.shape[0]
@@ -148,24 +235,18 @@ def run_periods(
 
 @njit(cache=True, parallel=True, nogil=True)
 def run_batch_periods(
-    kind, output, params, states, pointers, sizes, substeps, resolution_rad, q_meas, bias_voltage, max_voltage,
-    omega_max_sq, norm_tolerance, q_des, noise, rows, faults, active, k0, k1, done,
+    kind, output, ctl_params, ctl_states, pointers, sizes, run_params, run_states, q_des, noise, gust_normals, dropout,
+    rows, faults, active, k0, k1, done,
 ):  # fmt: skip
-    """Periods k0..k1-1 of every active run i (its MjData at ``pointers[i]``: model, data, qpos,
-    qvel, ctrl, warning counters; ``sizes`` = nq, nv, nu, number of warnings, warning stride);
-    ``done[i]`` = rows complete after the call."""
-    nq, nv, nu, nwarn, wstride = sizes[0], sizes[1], sizes[2], sizes[3], sizes[4]
+    """Periods k0..k1-1 of every active run i (row i of each array); ``done[i]`` = rows complete after the call."""
+    substeps = int(run_params[0, R_SUBSTEPS])
     for i in prange(pointers.shape[0]):
         if not active[i]:
             continue
-        p = pointers[i]
-        qpos = carray(_as_pointer(p[2]), (nq,), np.float64)
-        qvel = carray(_as_pointer(p[3]), (nv,), np.float64)
-        ctrl = carray(_as_pointer(p[4]), (nu,), np.float64)
-        warnings = carray(_as_pointer(p[5]), ((nwarn - 1) * wstride + 1,), np.int32)[::wstride]
+        gusts = gust_normals[i, k0 * substeps : k1 * substeps] if gust_normals.shape[1] > 0 else gust_normals[i]
+        drops = dropout[i, k0:k1] if dropout.shape[1] > 0 else dropout[i]
         m = run_periods(
-            kind, output, params[i], states[i], p[0], p[1], qpos, qvel, ctrl, warnings, substeps, resolution_rad,
-            q_meas[i], bias_voltage[i], max_voltage[i], omega_max_sq, norm_tolerance,
-            q_des[i, k0:k1], noise[i, k0:k1], rows[i, k0:k1], faults[i],
+            kind, output, ctl_params[i], ctl_states[i], pointers[i], sizes, run_params[i], run_states[i], k0,
+            q_des[i, k0:k1], noise[i, k0:k1], gusts, drops, rows[i, k0:k1], faults[i],
         )  # fmt: skip
         done[i] = k0 + m

@@ -1,0 +1,84 @@
+"""Exit statuses and messages of what ends a run in the compiled loop: one wording for every driver."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from ..controllers.base import OUTPUT_VIRTUAL
+from ..result import ExitStatus
+from . import loop
+from .mujoco_c import warning_message
+
+OMEGA_MAX_RAD_S = 50.0  # |omega_B| beyond this is no test bed any more: the run diverged
+QUAT_NORM_TOLERANCE = 1e-9  # | |q|^2 - 1 | of MuJoCo's ball joint; it stays at ~1e-15
+
+
+def new_fault() -> np.ndarray:
+    return np.zeros(loop.N_FAULT)
+
+
+def describe(fault: np.ndarray, rows: int, control_dt: float, output: int, data: mujoco.MjData) -> tuple[ExitStatus, str]:
+    """Status and message of a fault the loop left in ``fault`` after ``rows`` complete rows."""
+    code = int(fault[0])
+    t = rows * control_dt
+    if code == loop.CONTROLLER_FAULT:
+        if output == OUTPUT_VIRTUAL:
+            values = f"u = ({fault[1]!r}, {fault[2]!r}, {fault[3]!r})"
+        else:
+            values = f"V = ({fault[1]!r}, {fault[2]!r}, {fault[3]!r}, {fault[4]!r})"
+        return ExitStatus.CONTROLLER_FAULT, f"non-finite or out-of-range command {values}"
+    if code == loop.PHYSICS_WARNING:
+        return ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {warning_message(data)}"
+    if code == loop.DIVERGED:
+        return ExitStatus.DIVERGED, f"|omega_B| = {fault[1]:.1f} rad/s exceeds {OMEGA_MAX_RAD_S:g} rad/s at t = {t:.3f} s"
+    if code == loop.BAD_NORM:
+        return ExitStatus.PHYSICS_FAULT, f"attitude quaternion off unit norm by {fault[1]:.2e} at t = {t:.3f} s"
+    return ExitStatus.COMPLETED, ""
+
+
+def time_fault(data: mujoco.MjData, rows: int, control_dt: float, physics_dt: float) -> tuple[ExitStatus, str] | None:
+    """MuJoCo's clock against the periods done: a reset without a warning would show here."""
+    expected = rows * control_dt
+    if abs(data.time - expected) > 0.5 * physics_dt:
+        return ExitStatus.PHYSICS_FAULT, f"MuJoCo time {data.time:.4f} s, expected {expected:.4f} s (a reset?)"
+    return None
+
+
+def scheduled_events(config) -> list[tuple[float, str]]:
+    """The injected faults and disturbances of a run as events, at the time each begins (or ends)."""
+    f, d, dt = config.faults, config.disturbance, config.rates.control_dt
+    events: list[tuple[float, str]] = []
+    if f.motor and f.motor_efficiency != 1.0:
+        start = math.ceil(f.motor_fault_time * config.rates.control_hz - 1e-9) * dt
+        events.append((start, f"fault: motor {f.motor} at {100 * f.motor_efficiency:g} % thrust and drag torque"))
+    if f.sensor_delay_periods:
+        events.append((0.0, f"fault: measurements {f.sensor_delay_periods} control periods ({1000 * f.sensor_delay_periods * dt:g} ms) late"))
+    if f.encoder_dropout_probability:
+        events.append((0.0, f"fault: encoder samples drop out with probability {f.encoder_dropout_probability:g} (the reading repeats)"))
+    if any(d.torque_body):
+        events.append((d.torque_start, f"disturbance: body torque {list(d.torque_body)} N m on"))
+        if math.isfinite(d.torque_end):
+            events.append((d.torque_end, "disturbance: body torque off"))
+    if any(d.sinusoid_amplitude):
+        events.append((0.0, f"disturbance: sinusoidal body torque {list(d.sinusoid_amplitude)} N m at {d.sinusoid_frequency:g} rad/s"))
+    if d.has_gust:
+        events.append((0.0, f"disturbance: gusts, std {list(d.gust_std)} N m, time constant {d.gust_time_constant:g} s"))
+    return sorted(events, key=lambda e: e[0])
+
+
+class EventSchedule:
+    """Hands out the scheduled events of a run as its rows reach them."""
+
+    def __init__(self, config):
+        self.pending = scheduled_events(config)
+        self.dt = config.rates.control_dt
+
+    def due(self, rows: int) -> list[tuple[float, str]]:
+        """Events at times before the end of ``rows`` rows (at t < rows dt), each once."""
+        horizon = rows * self.dt - 1e-12
+        out = [e for e in self.pending if e[0] < horizon or e[0] == 0.0 and rows > 0]
+        self.pending = [e for e in self.pending if e not in out]
+        return out
