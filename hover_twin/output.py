@@ -18,7 +18,7 @@ CSV_COLUMNS = (
     "roll_des_deg", "pitch_des_deg", "yaw_des_deg",
     "roll_meas_deg", "pitch_meas_deg", "yaw_meas_deg",
     "err_deg", "V1", "V2", "V3", "V4", "u1", "u2", "u3", "ev1", "ev2", "ev3",
-    "omega_x", "omega_y", "omega_z", "sat1", "sat2", "sat3", "sat4",
+    "omega_x", "omega_y", "omega_z", "sat1", "sat2", "sat3", "sat4", "fault_active",
 )  # fmt: skip
 
 
@@ -79,6 +79,7 @@ def csv_table(result: SimResult) -> np.ndarray:
             ev,
             result.omega_B,
             result.saturated.astype(float),
+            result.fault_mask,  # 0: none; bits 1 motor, 2 measurement delay, 4 encoder dropout
         ]
     )
 

@@ -76,7 +76,10 @@ def _gain_matrix(lqr: LqrParams) -> np.ndarray:
     r_inv = np.diag(1.0 / np.array(lqr.r_diag))
     q = np.diag(lqr.q_diag)
     h = np.block([[a, -b @ r_inv @ b.T], [-q, -a.T]])
-    _, u, n_stable = schur(h, output="real", sort="lhp")
+    try:
+        _, u, n_stable = schur(h, output="real", sort="lhp")
+    except np.linalg.LinAlgError as exc:  # weights so extreme that the ordering fails numerically
+        raise ParameterError("lqr.q_diag", f"no Riccati solution for these weights ({exc})") from None
     if n_stable != 6:
         raise ParameterError("lqr.q_diag", f"no stabilising Riccati solution ({n_stable} of 12 Hamiltonian eigenvalues stable)")
     u11, u21 = u[:6, :6], u[6:, :6]

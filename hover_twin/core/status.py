@@ -26,9 +26,9 @@ def describe(fault: np.ndarray, rows: int, control_dt: float, output: int, data:
     t = rows * control_dt
     if code == loop.CONTROLLER_FAULT:
         if output == OUTPUT_VIRTUAL:
-            values = f"u = ({fault[1]!r}, {fault[2]!r}, {fault[3]!r})"
+            values = "u = ({!r}, {!r}, {!r})".format(*(float(v) for v in fault[1:4]))
         else:
-            values = f"V = ({fault[1]!r}, {fault[2]!r}, {fault[3]!r}, {fault[4]!r})"
+            values = "V = ({!r}, {!r}, {!r}, {!r})".format(*(float(v) for v in fault[1:5]))
         return ExitStatus.CONTROLLER_FAULT, f"non-finite or out-of-range command {values}"
     if code == loop.PHYSICS_WARNING:
         return ExitStatus.PHYSICS_FAULT, f"MuJoCo warning: {warning_message(data)}"
