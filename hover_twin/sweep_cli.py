@@ -26,6 +26,7 @@ def register(subparsers) -> None:
     sw.add_argument("--angles", default="5:25:5", metavar="START:STOP:STEP", help="initial angles in deg (default 5:25:5), or A,B,C")
     sw.add_argument("--scenario", action="append", choices=SCENARIOS, help="repeatable; default pitch and roll")
     sw.add_argument("--controller", action="append", choices=CONTROLLERS, help="repeatable: every run once per controller (default: the config's, paper)")
+    sw.add_argument("--vary", action="append", metavar="KEY=VALUES", help="repeatable: any config key as an axis, e.g. faults.sensor_delay_periods=0,2,5 or 'disturbance.torque_body=[[0,0,0],[0.1,0,0]]'")
     sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
     sw.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run, s")
     sw.add_argument("--out", type=Path, metavar="PATH", help="output table, .parquet or .csv")
@@ -54,11 +55,16 @@ def _load(args) -> tuple[Any, dict]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import part_path, parse_angles, run_sweep, summarize, sweep_settings
+    from .sweep import parse_vary, part_path, parse_angles, run_sweep, summarize, sweep_settings
 
     config, doc = _load(args)
     settings = sweep_settings(doc, {"samples": args.samples} if args.samples is not None else None)
     angles = parse_angles(args.angles)
+    vary = tuple(parse_vary(text) for text in args.vary or ())
+    if len({a.key for a in vary}) != len(vary):
+        from .config import ConfigError
+
+        raise ConfigError("--vary: each key at most once")
     scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else ("pitch", "roll")
     if args.resume and args.out is None:
         from .output import OutputError
@@ -73,6 +79,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             angles=angles,
             scenarios=scenarios,
             controllers=tuple(dict.fromkeys(args.controller)) if args.controller else None,
+            vary=vary,
             out=args.out,
             resume=args.resume,
             workers=args.workers,

@@ -21,7 +21,8 @@ gets N child streams ``SeedSequence(seed).spawn(n_ic)[i].spawn(N)``; each stream
 order, one factor per spread key (all keys always drawn: a new spread leaves the others' draws
 alone) and then a sensor seed. The scenarios of one initial condition share its plants.
 
-Each run of the plan is run once per controller (``controllers``; default the config's).
+Each run of the plan is run once per controller (``controllers``; default the config's) and per
+combination of the ``--vary`` axes (:mod:`.vary`), each varied key a column of the rows.
 
 Rows (:data:`COLUMN_NAMES`): the inputs (run index, scenario, controller, initial angles, sample, sensor seed,
 the sampled b, d, Kv, l, inertia, J_r, motor time constant and the resulting Lambda) and the
@@ -50,6 +51,7 @@ from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
 from .rows import COLUMN_NAMES, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
+from .vary import Axis, parse_vary
 
 
 @dataclass
@@ -70,6 +72,7 @@ def run_sweep(
     angles: Sequence[float] = PAPER_ANGLES,
     scenarios: Sequence[str] = PAPER_SCENARIOS,
     controllers: Sequence[str] | None = None,
+    vary: Sequence[Axis] = (),
     out: Path | None = None,
     resume: bool = False,
     workers: int = 0,
@@ -85,7 +88,8 @@ def run_sweep(
     from ..output import OutputError, check_writable
     from ..signals import interrupts_deferred
 
-    specs = plan(base, settings, ics=ics, angles=angles, scenarios=scenarios, controllers=controllers)
+    vary = tuple(vary)
+    specs = plan(base, settings, ics=ics, angles=angles, scenarios=scenarios, controllers=controllers, vary=vary)
     hash_ = specs[0].plan_hash if specs else ""
     fmt = output_format(out) if out is not None else None
     done: list[dict] = []
@@ -95,10 +99,10 @@ def run_sweep(
         if resume:
             source = part if part.exists() else (out if out.exists() else None)
             if source is not None:
-                existing = read_rows(source)
+                existing = read_rows(source, vary)
                 foreign = {r["plan_hash"] for r in existing} - {hash_}
                 if foreign:
-                    raise OutputError(f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario or --controller differ)")
+                    raise OutputError(f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario, --controller or --vary differ)")
                 by_run = {r["run"]: r for r in existing}
                 done = [by_run[i] for i in sorted(by_run) if i < len(specs)]
         elif part.exists():
@@ -111,7 +115,7 @@ def run_sweep(
         rows.extend(unit_rows)
         if out is not None:
             with interrupts_deferred():
-                write_rows(rows, part_path(out), fmt)
+                write_rows(rows, part_path(out), fmt, vary)
 
     if todo:
         max_batch = min(max_batch, runs_per_batch(todo[0].config))
@@ -125,7 +129,7 @@ def run_sweep(
             from ..simulate import cached_plant
 
             cached_plant(todo[0].config.plant, todo[0].config.rates)
-            execute(todo, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar)
+            execute(todo, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -135,7 +139,7 @@ def run_sweep(
         part = part_path(out)
         with interrupts_deferred():
             if rows or not interrupted:
-                write_rows(rows, part, fmt)
+                write_rows(rows, part, fmt, vary)
             if not interrupted:
                 os.replace(part, out)
     return SweepOutcome(rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall, out=out)

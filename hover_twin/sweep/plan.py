@@ -5,12 +5,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from dataclasses import dataclass
-from typing import Sequence
+import itertools
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..config import ConfigError, to_toml
 from ..params import ControllerParams, ParameterError, PlantParams, RunConfig, ScenarioParams
+from .vary import Axis, apply
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings
 
 
@@ -25,6 +27,7 @@ class RunSpec:
     sample: int
     config: RunConfig
     plan_hash: str = ""
+    varied: tuple[tuple[str, Any], ...] = ()  # (key, value) of each --vary axis
 
 
 def initial_conditions(mode: str, angles: Sequence[float]) -> list[tuple[float, float, float]]:
@@ -68,11 +71,15 @@ def plan(
     angles: Sequence[float] = PAPER_ANGLES,
     scenarios: Sequence[str] = PAPER_SCENARIOS,
     controllers: Sequence[str] | None = None,
+    vary: Sequence[Axis] = (),
 ) -> list[RunSpec]:
-    """Every run of the sweep, in output order: initial condition, then sample, then scenario,
-    then controller (``None``: the config's); each spec carries the plan's hash."""
+    """Every run of the sweep, in output order: initial condition, then sample, then the product
+    of the ``vary`` axes, then scenario, then controller (``None``: the config's); each spec
+    carries the plan's hash."""
     controllers = tuple(controllers) if controllers else (base.controller.name,)
-    hash_ = plan_hash(base, settings, ics, angles, scenarios, controllers)
+    vary = tuple(vary)
+    hash_ = plan_hash(base, settings, ics, angles, scenarios, controllers, vary)
+    combos = [tuple(zip((a.key for a in vary), values)) for values in itertools.product(*(a.values for a in vary))]
     conditions = initial_conditions(ics, angles)
     n = settings.samples
     drawn = n > 1
@@ -89,13 +96,15 @@ def plan(
                     seed = int(rng.integers(0, 2**63 - 1))
                     if settings.noise_seeds:
                         sensor = dataclasses.replace(base.sensor, seed=seed)
-                for name in scenarios:
-                    scenario = _scenario(base.scenario, name, initial)
-                    for controller in controllers:
-                        config = dataclasses.replace(
-                            base, plant=plant, sensor=sensor, scenario=scenario, controller=ControllerParams(controller)
-                        )
-                        specs.append(RunSpec(len(specs), name, initial, ic_index, sample, config, hash_))
+                for combo in combos:
+                    for name in scenarios:
+                        scenario = _scenario(base.scenario, name, initial)
+                        for controller in controllers:
+                            config = dataclasses.replace(
+                                base, plant=plant, sensor=sensor, scenario=scenario, controller=ControllerParams(controller)
+                            )
+                            config = apply(config, combo)
+                            specs.append(RunSpec(len(specs), name, initial, ic_index, sample, config, hash_, combo))
     except ParameterError as exc:
         raise ConfigError(str(exc)) from None
     return specs
@@ -108,8 +117,11 @@ def plan_hash(
     angles: Sequence[float],
     scenarios: Sequence[str],
     controllers: Sequence[str] | None = None,
+    vary: Sequence[Axis] = (),
 ) -> str:
     controllers = tuple(controllers) if controllers else (base.controller.name,)
     parts = [to_toml(base), repr(settings), ics, repr(tuple(float(a) for a in angles)), repr(tuple(scenarios)), repr(controllers)]
+    if vary:
+        parts.append(repr(tuple(vary)))
     text = "\n".join(parts)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

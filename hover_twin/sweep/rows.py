@@ -11,6 +11,7 @@ from ..metrics import compute
 from ..output import OutputError, atomic_path
 from ..result import ExitStatus, SimResult
 from .plan import RunSpec
+from .vary import Axis, columns
 
 TAIL_FRACTION = 0.25
 CONVERGED_DEG = 5.0
@@ -78,16 +79,21 @@ COLUMNS: tuple[tuple[str, str, Callable], ...] = (
 COLUMN_NAMES = tuple(name for name, _, _ in COLUMNS)
 
 
-def arrow_schema():
+def all_columns(vary: tuple[Axis, ...] = ()) -> list[tuple[str, str, Callable]]:
+    """COLUMNS, then a column per varied key (component)."""
+    return list(COLUMNS) + columns(vary)
+
+
+def arrow_schema(vary: tuple[Axis, ...] = ()):
     import pyarrow as pa
 
-    return pa.schema([(name, getattr(pa, kind)()) for name, kind, _ in COLUMNS])
+    return pa.schema([(name, getattr(pa, kind)()) for name, kind, _ in all_columns(vary)])
 
 
-def result_row(spec: RunSpec, result: SimResult) -> dict:
-    """The row of one finished run, in COLUMNS order."""
+def result_row(spec: RunSpec, result: SimResult, vary: tuple[Axis, ...] = ()) -> dict:
+    """The row of one finished run, in column order."""
     m = compute(result)
-    return {name: value(spec, result, m) for name, _, value in COLUMNS}
+    return {name: value(spec, result, m) for name, _, value in all_columns(vary)}
 
 
 def output_format(path: Path) -> str:
@@ -106,11 +112,11 @@ def part_path(path: Path) -> Path:
     return path.with_name(path.name + ".part")
 
 
-def write_rows(rows: list[dict], path: Path, fmt: str) -> None:
+def write_rows(rows: list[dict], path: Path, fmt: str, vary: tuple[Axis, ...] = ()) -> None:
     """All rows, sorted by run, to ``path`` atomically (temporary name, then rename)."""
     import pyarrow as pa
 
-    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["run"]), schema=arrow_schema())
+    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["run"]), schema=arrow_schema(vary))
     with atomic_path(path) as tmp:
         if fmt == "parquet":
             import pyarrow.parquet as pq
@@ -122,10 +128,10 @@ def write_rows(rows: list[dict], path: Path, fmt: str) -> None:
             pcsv.write_csv(table, tmp)
 
 
-def read_rows(path: Path) -> list[dict]:
+def read_rows(path: Path, vary: tuple[Axis, ...] = ()) -> list[dict]:
     """Rows of a finished or partial output file (both are complete files: written atomically)."""
     fmt = output_format(path)
-    schema = arrow_schema()
+    schema = arrow_schema(vary)
     try:
         if fmt == "parquet":
             import pyarrow.parquet as pq
@@ -138,10 +144,11 @@ def read_rows(path: Path) -> list[dict]:
             table = pcsv.read_csv(path, convert_options=opts)
     except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
         raise OutputError(f"--resume: cannot read {path}: {str(exc).splitlines()[0]}") from None
-    missing = [n for n in COLUMN_NAMES if n not in table.column_names]
+    names = schema.names
+    missing = [n for n in names if n not in table.column_names]
     if missing:
         raise OutputError(f"--resume: {path} is not a sweep output (missing columns {', '.join(missing[:3])})")
-    rows = table.select(list(COLUMN_NAMES)).to_pylist()
+    rows = table.select(names).to_pylist()
     for r in rows:  # CSV reads nan as null
         for k, v in r.items():
             if v is None and schema.field(k).type == "double":

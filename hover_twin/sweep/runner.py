@@ -50,14 +50,14 @@ def _units(specs: Sequence[RunSpec], workers: int, max_batch: int) -> list[list[
     return units
 
 
-def run_unit(specs: Sequence[RunSpec], nthread: int = 0, progress: Callable[[int], None] | None = None) -> list[dict]:
+def run_unit(specs: Sequence[RunSpec], nthread: int = 0, progress: Callable[[int], None] | None = None, vary: tuple = ()) -> list[dict]:
     """Rows of one batch of runs, advanced together in ``nthread`` threads (0: one per core)."""
     from ..core.batch import BatchRun
 
     n_runs = len(specs)
     report = (lambda periods: progress(periods * n_runs)) if progress is not None else None
     results = BatchRun([s.config for s in specs], nthread=nthread).run(report, copy=False)
-    return [result_row(s, r) for s, r in zip(specs, results)]
+    return [result_row(s, r, vary) for s, r in zip(specs, results)]
 
 
 class Progress:
@@ -98,6 +98,7 @@ def execute(
     max_batch: int = 128,
     on_rows: Callable[[list[dict]], None] | None = None,
     progress: Progress | None = None,
+    vary: tuple = (),
 ) -> list[dict]:
     """Run ``specs`` in batches on ``workers`` threads (0: one per core); ``on_rows`` sees the rows
     of every finished batch (to write them out). A KeyboardInterrupt (SIGINT, or SIGTERM turned
@@ -107,7 +108,7 @@ def execute(
     rows: list[dict] = []
     report = (lambda n: progress.add(periods=n)) if progress is not None else None
     for unit in _units(specs, 1, max_batch):
-        unit_rows = run_unit(unit, threads, report)
+        unit_rows = run_unit(unit, threads, report, vary)
         rows.extend(unit_rows)
         if progress is not None:
             progress.add(runs=len(unit_rows))

@@ -1,0 +1,279 @@
+#!/usr/bin/env python3
+"""Where each controller breaks: the paper's law and Quanser's LQR side by side, same seeds.
+
+    python scripts/robustness_study.py [--out scripts/report] [--duration S] [--seeds N]
+
+Regenerates ``robustness.md`` and ``robustness_*.png`` in ``--out`` (default scripts/report/).
+Every run starts at rest and tracks the paper's experiment references (``pitch-experiment``,
+``roll-experiment``: 10 sin(0.5 t) deg on one tilt axis, a 10 deg step on the other), with the
+paper's 10 % quaternion noise and the 8192-count encoders, seeds 0..N-1; one axis changes at a time:
+
+  (a) B scale factor 0.5..60 (true b and d scaled, as check-gains; the paper's family from
+      5..25 deg starts, its criterion: every run below 5 deg over the last quarter)
+  (b) measurement noise 0..20 %
+  (c) a constant body torque on x, y or z, grown until a run diverges or leaves 5 deg
+  (d) Ornstein-Uhlenbeck gusts (time constant 0.5 s) of growing standard deviation on all axes
+  (e) one motor at 50 % thrust and drag torque from t = 5 s, each motor in turn
+  (f) measurement delay 0..10 control periods
+  (g) first-order motor lag 0..50 ms
+
+For each value: RMS error angle for t >= 10 s, max error angle for t >= 4 s, the fraction of periods
+with a motor at V_max, and the breaking point: the first value at which a run faults, diverges
+or its max error angle after 4 s exceeds 5 deg. Every number in the report is measured here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hover_twin.gains import scale_sweep  # noqa: E402
+from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
+from hover_twin.sweep import SweepSettings, execute, plan  # noqa: E402
+from hover_twin.sweep.vary import Axis  # noqa: E402
+
+CONTROLLERS = ("paper", "lqr")
+LABELS = {"paper": "paper (quaternion output feedback)", "lqr": "Quanser LQR (V_bias 12 V)"}
+SCENARIOS = ("pitch-experiment", "roll-experiment")
+LIMIT_DEG = 5.0  # a run "leaves" the test when its max error angle after 4 s exceeds this
+TORQUE_GRID = (0.0, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)  # N m
+BISECTIONS = 5
+
+
+def base_config(duration: float) -> RunConfig:
+    from hover_twin.config import build_config
+
+    return build_config({"scenario": {"name": "pitch-experiment", "duration": duration}})
+
+
+def broken(row: dict) -> bool:
+    return row["status"] != "completed" or not row["max_error_deg"] <= LIMIT_DEG
+
+
+def run_axis(base: RunConfig, key: str, values, seeds: int) -> dict:
+    """Rows per (controller, value) over the scenarios and seeds: aggregated figures."""
+    vary = [Axis(key, tuple(values)), Axis("sensor.seed", tuple(range(seeds)))]
+    specs = plan(base, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, controllers=CONTROLLERS, vary=vary)
+    rows = execute(specs)
+    out: dict[tuple[str, object], dict] = {}
+    for spec, row in zip(sorted(specs, key=lambda s: s.index), sorted(rows, key=lambda r: r["run"])):
+        value = dict(spec.varied)[key]
+        cell = out.setdefault((row["controller"], value), {"rows": []})
+        cell["rows"].append(row)
+    for cell in out.values():
+        rs = cell["rows"]
+        cell["rms"] = max(r["rms_error_deg"] for r in rs)
+        cell["max"] = max(r["max_error_deg"] for r in rs)
+        cell["sat"] = sum(r["saturated_fraction"] for r in rs) / len(rs)
+        cell["broken"] = any(broken(r) for r in rs)
+        cell["status"] = ", ".join(sorted({r["status"] for r in rs}))
+    return out
+
+
+def breaking_point(table: dict, controller: str, values) -> object | None:
+    for v in values:
+        if table[(controller, v)]["broken"]:
+            return v
+    return None
+
+
+def torque_break(base: RunConfig, controller: str, axis: int, seeds: int) -> tuple[float, float]:
+    """(largest torque held, smallest torque that broke) on one body axis, by grid then bisection."""
+
+    def fails(torque: float) -> bool:
+        t = [0.0, 0.0, 0.0]
+        t[axis] = torque
+        config = dataclasses.replace(base, controller=ControllerParams(controller))
+        vary = [Axis("disturbance.torque_body", (tuple(t),)), Axis("sensor.seed", tuple(range(seeds)))]
+        rows = execute(plan(config, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, vary=vary))
+        return any(broken(r) for r in rows)
+
+    held, broke = 0.0, math.inf
+    for torque in TORQUE_GRID[1:]:
+        if fails(torque):
+            broke = torque
+            break
+        held = torque
+    if math.isfinite(broke):
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (held + broke)
+            if fails(mid):
+                broke = mid
+            else:
+                held = mid
+    return held, broke
+
+
+def fmt(v, digits=3) -> str:
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
+def axis_table(title: str, unit: str, values, table: dict) -> list[str]:
+    lines = [f"| {title} | " + " | ".join(f"{c}: RMS / max / sat" for c in CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS)]
+    for v in values:
+        cells = []
+        for c in CONTROLLERS:
+            cell = table[(c, v)]
+            mark = " (broken)" if cell["broken"] else ""
+            cells.append(f"{cell['rms']:.2f} / {cell['max']:.2f} deg / {100 * cell['sat']:.1f} %{mark}")
+        lines.append(f"| {fmt(v) if not isinstance(v, tuple) else v} {unit} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def plot_axis(path: Path, title: str, xlabel: str, xs, table: dict, log: bool = False) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for c in CONTROLLERS:
+        for ax, key, ylabel in zip(axes, ("rms", "max", "sat"), ("RMS error, t >= 10 s [deg]", "max error, t >= 4 s [deg]", "periods at V_max")):
+            ys = [table[(c, v)][key] for v in xs]
+            ax.plot(xs, ys, marker="o", label=LABELS[c])
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel)
+            if log:
+                ax.set_xscale("log")
+    axes[1].axhline(LIMIT_DEG, color="grey", lw=0.8, ls="--")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "scripts" / "report")
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated time per run, s")
+    parser.add_argument("--seeds", type=int, default=2, help="noise seeds per value (same seeds for both controllers)")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    base = base_config(args.duration)
+    report = ["# Robustness: the paper's controller against Quanser's LQR", ""]
+    report += [
+        f"Regenerated by `python scripts/robustness_study.py` ({args.seeds} noise seeds, {args.duration:g} s runs). Every run",
+        "starts at rest and tracks the paper's experiment references (10 sin(0.5 t) deg on pitch or on roll, a 10 deg",
+        "step on the other tilt axis) with 10 % quaternion noise and 8192-count encoders unless the axis changes them.",
+        f"A run is *broken* when it faults, diverges or its max error angle after 4 s exceeds {LIMIT_DEG:g} deg; RMS is over",
+        "t >= 10 s, max over t >= 4 s (both the worst over scenarios and seeds), sat the mean fraction of periods with a",
+        "motor at 24 V. The LQR is Quanser's design (setup_lab_hover.m) with V_bias = 12 V, on the twin's V^2 thrust.",
+        "",
+    ]
+    headline: list[tuple[str, str, str]] = []
+
+    # (a) B scale
+    scale = {}
+    for c in CONTROLLERS:
+        scale[c] = scale_sweep(dataclasses.replace(RunConfig(), controller=ControllerParams(c)), coarse=(0.5, 1, 2, 4, 8, 16, 32, 60), refine=2)
+    report += ["## (a) Input-gain uncertainty: B scaled by 0.5 .. 60", "",
+               "The paper's family (roll = pitch = yaw = 5..25 deg, pitch and roll tracking, 10 % noise), criterion of",
+               "`check-gains`: every run completes with its error below 5 deg over the last quarter.", "",
+               "| B factor | " + " | ".join(CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS)]  # fmt: skip
+    factors = sorted(set(scale["paper"].factors) | set(scale["lqr"].factors))
+    for f in factors:
+        cells = []
+        for c in CONTROLLERS:
+            s = scale[c]
+            if f in s.factors:
+                i = s.factors.index(f)
+                cells.append(f"{'converged' if s.converged[i] else 'fails'} ({s.worst_error_deg[i]:.2f} deg)")
+            else:
+                cells.append("-")
+        report.append(f"| {f:.3g} | " + " | ".join(cells) + " |")
+    for c in CONTROLLERS:
+        s = scale[c]
+        rng = "none" if math.isnan(s.smallest) else f"{s.smallest:.3g} .. {s.largest:.3g}"
+        report.append(f"\n{c}: converges for B factors {rng} of those tried.")
+    headline.append(("B scale range (converged)", *(("none" if math.isnan(scale[c].smallest) else f"{scale[c].smallest:.3g} .. {scale[c].largest:.3g}") for c in CONTROLLERS)))
+    report.append("")
+
+    axes_spec = [
+        ("b", "(b) Measurement noise", "sensor.noise", (0.0, 0.025, 0.05, 0.1, 0.15, 0.2), "", "relative quaternion noise sigma", False),
+        ("d", "(d) Gusts (Ornstein-Uhlenbeck, T = 0.5 s)", "disturbance.gust_std", tuple((s, s, s) for s in (0.0, 0.02, 0.05, 0.1, 0.2, 0.4)), "N m", "gust std per axis [N m]", False),
+        ("f", "(f) Measurement delay", "faults.sensor_delay_periods", (0, 1, 2, 3, 5, 7, 10), "periods", "delay [control periods of 2 ms]", False),
+        ("g", "(g) Motor lag", "plant.motor_time_constant", (0.0, 0.005, 0.01, 0.02, 0.03, 0.05), "s", "motor time constant [s]", False),
+    ]
+    for tag, title, key, values, unit, xlabel, log in axes_spec:
+        b = dataclasses.replace(base, disturbance=dataclasses.replace(base.disturbance, gust_time_constant=0.5)) if tag == "d" else base
+        table = run_axis(b, key, values, args.seeds)
+        report += [f"## {title}", ""] + axis_table(key, unit, values, table)
+        for c in CONTROLLERS:
+            bp = breaking_point(table, c, values)
+            report.append(f"\n{c}: breaks at {key} = {bp if bp is not None else 'none of the values tried'}.")
+        headline.append((title[4:], *(str(breaking_point(table, c, values)) if breaking_point(table, c, values) is not None else "holds" for c in CONTROLLERS)))
+        xs = [v[0] if isinstance(v, tuple) else v for v in values]
+        keyed = {(c, x): table[(c, v)] for c in CONTROLLERS for v, x in zip(values, xs)}
+        name = f"robustness_{tag}_{key.split('.')[-1]}.png"
+        plot_axis(args.out / name, title, xlabel, xs, keyed, log)
+        report += ["", f"![{title}]({name})", ""]
+
+    # (c) constant body torques, bisected
+    report += ["## (c) Constant body torque until the run breaks", "",
+               "Torque on one body axis for the whole run; the largest torque held and the smallest that broke a run",
+               f"(grid {', '.join(map(str, TORQUE_GRID[1:]))} N m, then {BISECTIONS} bisections).", "",
+               "| axis | " + " | ".join(f"{c}: held / broke at" for c in CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS)]  # fmt: skip
+    torque_rows = {}
+    for axis, name in enumerate(("x (roll)", "y (pitch)", "z (yaw)")):
+        cells = []
+        for c in CONTROLLERS:
+            held, broke = torque_break(base, c, axis, args.seeds)
+            torque_rows[(c, axis)] = (held, broke)
+            cells.append(f"{held:.3g} / {broke:.3g} N m")
+        report.append(f"| {name} | " + " | ".join(cells) + " |")
+        headline.append((f"body torque {name} held", *(f"{torque_rows[(c, axis)][0]:.3g} N m" for c in CONTROLLERS)))
+    report.append("")
+
+    # (e) one motor at 50 % from t = 5 s
+    report += ["## (e) One motor at 50 % thrust and drag torque from t = 5 s", ""]
+    motor_base = dataclasses.replace(base, faults=dataclasses.replace(base.faults, motor_efficiency=0.5, motor_fault_time=5.0))
+    table = run_axis(motor_base, "faults.motor", (0, 1, 2, 3, 4), args.seeds)
+    report += axis_table("faults.motor (0: none)", "", (0, 1, 2, 3, 4), table)
+    worst = {c: max(table[(c, m)]["max"] for m in (1, 2, 3, 4)) for c in CONTROLLERS}
+    headline.append(("worst max error, a motor at 50 %", *(f"{worst[c]:.2f} deg" for c in CONTROLLERS)))
+    report.append("")
+
+    # verdict
+    report += ["## Headline", "", "| test | " + " | ".join(CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS)]
+    report += [f"| {name} | " + " | ".join(cells) + " |" for name, *cells in headline]
+    report += ["", "## Where the paper's controller is better, and where it is not", ""]
+    report += verdict(headline, scale, torque_rows)
+    wall = time.perf_counter() - start
+    report += ["", f"The whole study took {wall:.0f} s on this machine ({(wall / 60):.1f} min)."]
+    (args.out / "robustness.md").write_text("\n".join(report) + "\n")
+    print("\n".join(report))
+    return 0
+
+
+def verdict(headline, scale, torque_rows) -> list[str]:
+    """Plain statements from the figures above (each computed, none written by hand)."""
+    lines = []
+    p, q = scale["paper"], scale["lqr"]
+    if not math.isnan(p.smallest) and not math.isnan(q.smallest):
+        wider = "paper" if (p.largest / p.smallest) > (q.largest / q.smallest) else "lqr"
+        lines.append(f"- Input-gain uncertainty: the {wider} controller converges over the wider range of B factors "
+                     f"(paper {p.smallest:.3g}..{p.largest:.3g}, LQR {q.smallest:.3g}..{q.largest:.3g}).")  # fmt: skip
+    for axis, name in enumerate(("x", "y", "z")):
+        hp, hq = torque_rows[("paper", axis)][0], torque_rows[("lqr", axis)][0]
+        better = "paper" if hp > hq else ("LQR" if hq > hp else "neither")
+        lines.append(f"- Constant torque about {name}: {better} holds more (paper {hp:.3g} N m, LQR {hq:.3g} N m).")
+    for name, cp, cq in headline[1:]:
+        if name.startswith("body torque") or name.startswith("B scale"):
+            continue
+        lines.append(f"- {name}: paper {cp}, LQR {cq}.")
+    return lines
+
+
+if __name__ == "__main__":
+    sys.exit(main())
