@@ -33,6 +33,7 @@ class ExitStatus(enum.Enum):
     DIVERGED = "diverged"  # the state left the physical range
     CONTROLLER_FAULT = "controller fault"  # non-finite command
     PHYSICS_FAULT = "physics fault"  # MuJoCo warning or automatic reset
+    OUTPUT_ERROR = "output error"  # an output could not be written (the run stopped there)
     INTERRUPTED = "interrupted"
 
     @property

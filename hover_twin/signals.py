@@ -52,3 +52,57 @@ def interrupts_deferred():
                 handler(sig, None)
             elif handler == signal.SIG_DFL and sig == signal.SIGTERM:
                 signal.raise_signal(sig)
+
+
+STUCK_EXIT_DEADLINE_S = 4.0  # after SIGINT/SIGTERM the process is gone within this, even if a write hangs
+
+
+@contextlib.contextmanager
+def exit_deadline(deadline_s: float = STUCK_EXIT_DEADLINE_S, exit_code: int = 130):
+    """While the block runs, a signal that the main thread cannot act on in time (stuck in a
+    write, a flush or a library's sink, where Python cannot deliver it) still ends the process:
+    the C-level handler wakes a watchdog thread through ``signal.set_wakeup_fd``; if the process
+    is still here ``deadline_s`` later, the watchdog removes the temporary files being written,
+    says so in one line and exits with ``exit_code``. A normal interrupt is handled by the main
+    thread long before that."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    import os
+    import socket
+    import sys
+
+    from .files import remove_temporaries
+
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    try:
+        previous_fd = signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    except ValueError:  # not the main thread of the main interpreter after all
+        reader.close()
+        writer.close()
+        yield
+        return
+    done = threading.Event()
+
+    def watch():
+        try:
+            got = reader.recv(1)
+        except OSError:
+            return
+        if not got or done.wait(deadline_s):
+            return
+        remove_temporaries()
+        with contextlib.suppress(Exception):
+            os.write(sys.stderr.fileno(), b"hover-twin: interrupted; an output did not finish in time and was dropped\n")
+        os._exit(exit_code)
+
+    watchdog = threading.Thread(target=watch, name="hover-twin exit deadline", daemon=True)
+    watchdog.start()
+    try:
+        yield
+    finally:
+        done.set()
+        signal.set_wakeup_fd(previous_fd)
+        writer.close()  # wakes the watchdog with nothing to read
+        reader.close()

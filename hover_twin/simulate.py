@@ -34,6 +34,7 @@ from .metrics import MetricsAccumulator
 from .params import PlantParams, RateParams, RunConfig
 from .plant import DEFAULT_MODEL, Plant, build_plant
 from .result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
+from .files import WriteFailed
 from .signals import interrupts_deferred
 
 __all__ = ["simulate", "ClosedLoop", "cached_plant", "initial_quat", "run_inputs", "RunInputs", "OMEGA_MAX_RAD_S"]
@@ -147,8 +148,9 @@ class ClosedLoop:
                 with interrupts_deferred():
                     status, message = self._chunk(self.rows, periods)
         except KeyboardInterrupt:
-            rows = self.rows
-            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {rows * dt:.3f} s"
+            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {self.rows * dt:.3f} s"
+        except WriteFailed as exc:  # an observer could not write: the run stops, the other outputs get the news
+            status, message = ExitStatus.OUTPUT_ERROR, str(exc)
         rows = self.rows
         if message:
             self.events.append((rows * dt, f"{status.value}: {message}"))

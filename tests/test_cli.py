@@ -112,9 +112,9 @@ def test_read_only_output_folder(tmp_path):
 
 
 def test_read_only_output_folder_is_detected_for_root_too(tmp_path, monkeypatch, capsys):
-    import hover_twin.output as output
+    import hover_twin.files as files
 
-    monkeypatch.setattr(output.os, "access", lambda path, mode: False)
+    monkeypatch.setattr(files.os, "access", lambda path, mode: False)
     assert main(["run", "--csv", str(tmp_path / "x.csv")]) == 2
     assert "not writable" in capsys.readouterr().err
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib.util
 import math
 import os
 import signal
@@ -16,37 +17,35 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pytest
+from rerun.chunk import RrdReader
 
-rr = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
-
-from hover_twin import __version__, cli, quat  # noqa: E402
-from hover_twin import rerun_log as rl  # noqa: E402
-from hover_twin.config import to_toml  # noqa: E402
-from hover_twin.metrics import compute  # noqa: E402
-from hover_twin.params import RunConfig, ScenarioParams  # noqa: E402
-from hover_twin.plant import ROTOR_SPIN_SIGNS  # noqa: E402
-from hover_twin.result import ExitStatus  # noqa: E402
-from hover_twin.simulate import simulate  # noqa: E402
+from hover_twin import __version__, cli, quat, recording
+from hover_twin.config import to_toml
+from hover_twin.metrics import compute
+from hover_twin.params import RunConfig, ScenarioParams
+from hover_twin.plant import ROTOR_SPIN_SIGNS
+from hover_twin.recording import transport
+from hover_twin.result import ExitStatus
+from hover_twin.simulate import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 RERUN_CLI = Path(sys.executable).parent / "rerun"  # the wrapper rerun-sdk installs beside python
 SHORT = RunConfig(scenario=ScenarioParams(duration=2.0))
 
 SCALAR_ENTITIES = {  # entity: number of series per row
-    rl.ATTITUDE["roll"]: 3,
-    rl.ATTITUDE["pitch"]: 3,
-    rl.ATTITUDE["yaw"]: 3,
-    rl.ERROR_ANGLE: 1,
-    rl.ERROR_EV: 3,
-    rl.VOLTAGE: 4,
-    rl.ROTOR_SPEED: 4,
-    rl.CONTROLLER["u"]: 3,
-    rl.CONTROLLER["p"]: 3,
-    rl.CONTROLLER["eta"]: 3,
-    rl.CONTROLLER["ef"]: 3,
+    recording.ATTITUDE["roll"]: 3,
+    recording.ATTITUDE["pitch"]: 3,
+    recording.ATTITUDE["yaw"]: 3,
+    recording.ERROR_ANGLE: 1,
+    recording.ERROR_EV: 3,
+    recording.VOLTAGE: 4,
+    recording.ROTOR_SPEED: 4,
+    recording.CONTROLLER["u"]: 3,
+    recording.CONTROLLER["p"]: 3,
+    recording.CONTROLLER["eta"]: 3,
+    recording.CONTROLLER["ef"]: 3,
 }
-POSE_ENTITIES = ["world/hover", rl.DESIRED] + [f"world/hover/rotor{i}" for i in range(1, 5)]
+POSE_ENTITIES = ["world/hover", recording.DESIRED] + [f"world/hover/rotor{i}" for i in range(1, 5)]
 PER_PERIOD_ENTITIES = list(SCALAR_ENTITIES) + POSE_ENTITIES + ["world/hover/thrust"]
 
 
@@ -104,8 +103,8 @@ class Recording:
         raise KeyError(f"{entity} {field}")
 
 
-def _texts(recording: Recording) -> list[str]:
-    values = [t for b in recording.temporal.get(rl.EVENTS, []) for t in b.column("TextLog:text").to_pylist()]
+def _texts(r: Recording) -> list[str]:
+    values = [t for b in r.temporal.get(recording.EVENTS, []) for t in b.column("TextLog:text").to_pylist()]
     return [t[0] if isinstance(t, list) else t for t in values]
 
 
@@ -150,7 +149,7 @@ def test_default_rrd_passes_rerun_verify_and_leaves_no_temporary_file(default_rr
 def test_one_recording_store_with_the_application_id(default_recording):
     stores = default_recording.reader.recordings()
     assert len(stores) == 1
-    assert stores[0].application_id == rl.APPLICATION_ID
+    assert stores[0].application_id == recording.APPLICATION_ID
 
 
 def test_documented_entities_hold_one_row_per_control_period_on_sim_time(default_recording, default_result):
@@ -166,40 +165,40 @@ def test_documented_entities_hold_one_row_per_control_period_on_sim_time(default
     static_geoms = {"world/stand/stand_base", "world/stand/stand_post", "world/hover/arm_x", "world/hover/arm_y", "world/hover/pivot_housing"}
     static_geoms |= {f"world/hover/housing{i}" for i in range(1, 5)} | {f"world/hover/rotor{i}/prop{i}" for i in range(1, 5)}
     assert static_geoms <= set(r.static), static_geoms - set(r.static)
-    assert {rl.EVENTS, rl.VOLTAGE_REF, rl.META_CONFIG, rl.META_PARAMETERS, rl.META_SUMMARY} <= r.entities()
+    assert {recording.EVENTS, recording.VOLTAGE_REF, recording.META_CONFIG, recording.META_PARAMETERS, recording.META_SUMMARY} <= r.entities()
 
 
 def test_series_values_equal_the_result_arrays(default_recording, default_result):
     r, res = default_recording, default_result
     for i, axis in enumerate(("roll", "pitch", "yaw")):
-        got = r.values(rl.ATTITUDE[axis], "Scalars:scalars", 3)
+        got = r.values(recording.ATTITUDE[axis], "Scalars:scalars", 3)
         expected = np.column_stack([res.euler_deg[:, i], res.euler_des_deg[:, i], res.euler_meas_deg[:, i]])
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg=axis)
-    np.testing.assert_array_equal(r.values(rl.VOLTAGE, "Scalars:scalars", 4), res.voltage_V)
-    np.testing.assert_allclose(r.values(rl.ERROR_ANGLE, "Scalars:scalars", 1)[:, 0], res.error_angle_deg, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(r.values(rl.ERROR_EV, "Scalars:scalars", 3), res.e_v, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(r.values(rl.CONTROLLER["u"], "Scalars:scalars", 3), res.u)
+    np.testing.assert_array_equal(r.values(recording.VOLTAGE, "Scalars:scalars", 4), res.voltage_V)
+    np.testing.assert_allclose(r.values(recording.ERROR_ANGLE, "Scalars:scalars", 1)[:, 0], res.error_angle_deg, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.values(recording.ERROR_EV, "Scalars:scalars", 3), res.e_v, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(r.values(recording.CONTROLLER["u"], "Scalars:scalars", 3), res.u)
     for prefix in ("p", "eta", "ef"):
-        np.testing.assert_array_equal(r.values(rl.CONTROLLER[prefix], "Scalars:scalars", 3), res.controller_block(prefix))
-    np.testing.assert_array_equal(r.values(rl.ROTOR_SPEED, "Scalars:scalars", 4), res.rotor_speed_rad_s)
+        np.testing.assert_array_equal(r.values(recording.CONTROLLER[prefix], "Scalars:scalars", 3), res.controller_block(prefix))
+    np.testing.assert_array_equal(r.values(recording.ROTOR_SPEED, "Scalars:scalars", 4), res.rotor_speed_rad_s)
 
 
 def test_poses_thrust_arrows_and_spin_follow_the_result(default_recording, default_result):
     r, res = default_recording, default_result
     f32 = np.float32
     np.testing.assert_array_equal(r.values("world/hover", "Transform3D:quaternion", 4), quat.to_xyzw(res.quat_wxyz).astype(f32))
-    np.testing.assert_array_equal(r.values(rl.DESIRED, "Transform3D:quaternion", 4), quat.to_xyzw(res.quat_des_wxyz).astype(f32))
+    np.testing.assert_array_equal(r.values(recording.DESIRED, "Transform3D:quaternion", 4), quat.to_xyzw(res.quat_des_wxyz).astype(f32))
     np.testing.assert_array_equal(r.values("world/hover", "Transform3D:translation", 3), np.tile(f32([0, 0, 0.5]), (res.n, 1)))
     p = res.config.plant
     thrust = p.thrust_coef * (p.voltage_const * res.voltage_V) ** 2
     vectors = r.values("world/hover/thrust", "Arrows3D:vectors", 12).reshape(res.n, 4, 3)
     np.testing.assert_array_equal(vectors[:, :, :2], 0)
-    np.testing.assert_allclose(vectors[:, :, 2], rl.THRUST_ARROW_M_PER_N * thrust, rtol=1e-6)
+    np.testing.assert_allclose(vectors[:, :, 2], recording.THRUST_ARROW_M_PER_N * thrust, rtol=1e-6)
     for i in range(4):
         xyzw = r.values(f"world/hover/rotor{i + 1}", "Transform3D:quaternion", 4).astype(float)
         np.testing.assert_array_equal(xyzw[:, :2], 0)  # about z_B only
         angle = 2 * np.unwrap(np.arctan2(xyzw[:, 2], xyzw[:, 3]), period=2 * np.pi)
-        np.testing.assert_allclose(angle, rl.SPIN_DISPLAY_SCALE * res.rotor_angle_rad[:, i], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(angle, recording.SPIN_DISPLAY_SCALE * res.rotor_angle_rad[:, i], rtol=0, atol=1e-5)
         # the visible spin turns the way the rotor table says (rotors 1, 3 about -z_B; 2, 4 about +z_B)
         assert np.sign(angle[-1] - angle[0]) == ROTOR_SPIN_SIGNS[i]
         assert 1.0 < abs(angle[-1] - angle[0]) / res.config.scenario.duration < 60.0  # rad/s: visible, not a blur
@@ -208,7 +207,7 @@ def test_poses_thrust_arrows_and_spin_follow_the_result(default_recording, defau
 def test_blueprint_is_in_the_file_with_the_views(default_rrd):
     reader = RrdReader(default_rrd)
     stores = reader.blueprints()
-    assert len(stores) == 1 and stores[0].application_id == rl.APPLICATION_ID
+    assert len(stores) == 1 and stores[0].application_id == recording.APPLICATION_ID
     names, kinds = set(), set()
     for chunk in reader.stream(store=stores[0]).to_chunks():
         batch = chunk.to_record_batch()
@@ -222,23 +221,23 @@ def test_blueprint_is_in_the_file_with_the_views(default_rrd):
 
 def test_metadata_is_static_and_complete(default_recording, default_result):
     r = default_recording
-    for entity in (rl.META_CONFIG, rl.META_PARAMETERS, rl.META_SUMMARY):
+    for entity in (recording.META_CONFIG, recording.META_PARAMETERS, recording.META_SUMMARY):
         assert entity in r.static and entity not in r.temporal, entity
-    assert r.static_value(rl.META_CONFIG, "TextDocument:text") == to_toml(RunConfig())
-    assert "Lambda" in r.static_value(rl.META_PARAMETERS, "TextDocument:text")
-    lam = r.static_field(rl.META_PARAMETERS, "Lambda_diag")
+    assert r.static_value(recording.META_CONFIG, "TextDocument:text") == to_toml(RunConfig())
+    assert "Lambda" in r.static_value(recording.META_PARAMETERS, "TextDocument:text")
+    lam = r.static_field(recording.META_PARAMETERS, "Lambda_diag")
     np.testing.assert_allclose(lam, RunConfig().input_gain_mismatch, rtol=1e-12)
     np.testing.assert_allclose(lam, (0.16655, 0.16655, 0.1), rtol=2e-4)
-    assert r.static_field(rl.META_SUMMARY, "hover_twin_version") == __version__
-    assert r.static_field(rl.META_SUMMARY, "status") == "completed"
-    assert r.static_field(rl.META_SUMMARY, "rows") == default_result.n
+    assert r.static_field(recording.META_SUMMARY, "hover_twin_version") == __version__
+    assert r.static_field(recording.META_SUMMARY, "status") == "completed"
+    assert r.static_field(recording.META_SUMMARY, "rows") == default_result.n
     metrics = compute(default_result)
-    assert math.isclose(r.static_field(rl.META_SUMMARY, "max_error_deg"), metrics.max_error_deg, rel_tol=1e-12)
-    assert math.isclose(r.static_field(rl.META_SUMMARY, "rms_error_deg"), metrics.rms_error_deg, rel_tol=1e-9)
-    assert "status: completed" in r.static_value(rl.META_SUMMARY, "TextDocument:text")
+    assert math.isclose(r.static_field(recording.META_SUMMARY, "max_error_deg"), metrics.max_error_deg, rel_tol=1e-12)
+    assert math.isclose(r.static_field(recording.META_SUMMARY, "rms_error_deg"), metrics.rms_error_deg, rel_tol=1e-9)
+    assert "status: completed" in r.static_value(recording.META_SUMMARY, "TextDocument:text")
     # the series styling is static too: names on the attitude plots
-    names = r.static_value(rl.ATTITUDE["pitch"], "SeriesLines:names")
-    assert names == list(rl.ATTITUDE_SERIES)
+    names = r.static_value(recording.ATTITUDE["pitch"], "SeriesLines:names")
+    assert names == list(recording.ATTITUDE_SERIES)
 
 
 def test_events_carry_the_exit_status(default_recording):
@@ -248,7 +247,7 @@ def test_events_carry_the_exit_status(default_recording):
 
 def test_limit_event_is_logged_when_a_motor_saturates(tmp_path):
     config = dataclasses.replace(SHORT, actuator=dataclasses.replace(SHORT.actuator, max_voltage=8.0))
-    result = rl.record_run(config, rrd=tmp_path / "sat.rrd")
+    result = recording.record_run(config, rrd=tmp_path / "sat.rrd")
     assert result.saturated.any()
     texts = _texts(Recording(tmp_path / "sat.rrd"))
     assert any("V_max" in t for t in texts), texts
@@ -260,24 +259,24 @@ def test_limit_event_is_logged_when_a_motor_saturates(tmp_path):
 
 def test_log_result_writes_the_same_rows_as_the_streamed_run(tmp_path):
     result = simulate(SHORT)
-    rec = rl.new_recording(SHORT)
+    rec = recording.new_recording(SHORT)
     rec.save(tmp_path / "api.rrd")  # the blueprint comes with log_result
-    rl.log_result(rec, result)
+    recording.log_result(rec, result)
     rec.disconnect()
     assert _verify(tmp_path / "api.rrd").returncode == 0
     a = Recording(tmp_path / "api.rrd")
-    rl.record_run(SHORT, rrd=tmp_path / "streamed.rrd")
+    recording.record_run(SHORT, rrd=tmp_path / "streamed.rrd")
     b = Recording(tmp_path / "streamed.rrd")
     for entity in SCALAR_ENTITIES:
         np.testing.assert_array_equal(a.values(entity, "Scalars:scalars", SCALAR_ENTITIES[entity]), b.values(entity, "Scalars:scalars", SCALAR_ENTITIES[entity]))
-    np.testing.assert_array_equal(a.values(rl.VOLTAGE, "Scalars:scalars", 4), result.voltage_V)
+    np.testing.assert_array_equal(a.values(recording.VOLTAGE, "Scalars:scalars", 4), result.voltage_V)
     assert RrdReader(tmp_path / "api.rrd").blueprints()
 
 
 def test_sink_sends_each_chunk_with_send_columns_and_keeps_no_rows(tmp_path):
-    rec = rl.new_recording(SHORT)
+    rec = recording.new_recording(SHORT)
     rec.save(tmp_path / "chunks.rrd")
-    sink = rl.RecordingSink(rec, SHORT, batch_s=0)
+    sink = recording.RecordingSink(rec, SHORT, batch_s=0)
     seen = []
 
     def observer(chunk, k0, k1):
@@ -290,14 +289,14 @@ def test_sink_sends_each_chunk_with_send_columns_and_keeps_no_rows(tmp_path):
     assert [s[:3] for s in seen] == [(k, k + 100, k + 100) for k in range(0, 1000, 100)]  # sent at once
     assert all(pending == 0 for *_, pending in seen)
     r = Recording(tmp_path / "chunks.rrd")
-    assert len(r.temporal[rl.VOLTAGE]) >= 10  # one send_columns per chunk, not one log per row
-    np.testing.assert_array_equal(r.times_ns(rl.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(1000), SHORT.rates.control_dt))
+    assert len(r.temporal[recording.VOLTAGE]) >= 10  # one send_columns per chunk, not one log per row
+    np.testing.assert_array_equal(r.times_ns(recording.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(1000), SHORT.rates.control_dt))
 
 
 def test_sink_batches_chunks_but_holds_at_most_one_batch(tmp_path):
-    rec = rl.new_recording(SHORT)
+    rec = recording.new_recording(SHORT)
     rec.save(tmp_path / "batched.rrd")
-    sink = rl.RecordingSink(rec, SHORT, batch_s=0.5, latency_s=math.inf)
+    sink = recording.RecordingSink(rec, SHORT, batch_s=0.5, latency_s=math.inf)
     peak = []
 
     def observer(chunk, k0, k1):
@@ -309,21 +308,60 @@ def test_sink_batches_chunks_but_holds_at_most_one_batch(tmp_path):
     rec.disconnect()
     assert max(peak) < 250  # 0.5 s at 500 Hz
     r = Recording(tmp_path / "batched.rrd")
-    np.testing.assert_array_equal(r.times_ns(rl.ERROR_ANGLE, "Scalars:scalars"), _time_ns(np.arange(1000), SHORT.rates.control_dt))
-    np.testing.assert_allclose(r.values(rl.ERROR_ANGLE, "Scalars:scalars", 1)[:, 0], result.error_angle_deg, atol=1e-12)
+    np.testing.assert_array_equal(r.times_ns(recording.ERROR_ANGLE, "Scalars:scalars"), _time_ns(np.arange(1000), SHORT.rates.control_dt))
+    np.testing.assert_allclose(r.values(recording.ERROR_ANGLE, "Scalars:scalars", 1)[:, 0], result.error_angle_deg, atol=1e-12)
+
+
+def test_a_threaded_sink_records_the_same_data(tmp_path):
+    config = RunConfig(scenario=ScenarioParams(duration=12.0), actuator=dataclasses.replace(SHORT.actuator, max_voltage=9.0))  # with an event
+    recording.record_run(config, rrd=tmp_path / "inline.rrd", threaded=False, batch_s=0.3)
+    recording.record_run(config, rrd=tmp_path / "threaded.rrd", threaded=True, batch_s=0.3)
+    a, b = Recording(tmp_path / "inline.rrd"), Recording(tmp_path / "threaded.rrd")
+    assert _verify(tmp_path / "threaded.rrd").returncode == 0
+    for entity in PER_PERIOD_ENTITIES:
+        component = "Scalars:scalars" if entity in SCALAR_ENTITIES else ("Arrows3D:vectors" if entity.endswith("thrust") else "Transform3D:quaternion")
+        width = SCALAR_ENTITIES.get(entity, 12 if entity.endswith("thrust") else 4)
+        np.testing.assert_array_equal(a.times_ns(entity, component), b.times_ns(entity, component), err_msg=entity)
+        np.testing.assert_array_equal(a.values(entity, component, width), b.values(entity, component, width), err_msg=entity)
+    assert _texts(a) == _texts(b) and any("V_max" in t for t in _texts(b))
+    for field in ("status", "rows", "max_error_deg", "rms_error_deg", "saturated_fraction"):
+        assert a.static_field(recording.META_SUMMARY, field) == b.static_field(recording.META_SUMMARY, field), field
+
+
+def test_an_error_in_the_worker_thread_reaches_the_run(tmp_path, monkeypatch):
+    rec = recording.new_recording(SHORT)
+    rec.save(tmp_path / "broken.rrd")
+    sink = recording.RecordingSink(rec, SHORT, batch_s=0, threaded=True)
+
+    def broken(*args):
+        raise RuntimeError("send failed")
+
+    monkeypatch.setattr(sink, "_send_rows", broken)
+    with pytest.raises(RuntimeError, match="send failed"):
+        simulate(SHORT, on_chunk=sink, chunk_periods=100)
+        sink.wait()
+    sink.close(raise_error=False)
+    rec.disconnect()
 
 
 def test_a_failing_block_leaves_no_file(tmp_path):
     target = tmp_path / "never.rrd"
     with pytest.raises(RuntimeError):
-        with rl.open_recording(SHORT, rrd=target) as sink:
+        with recording.open_recording(SHORT, rrd=target) as sink:
             sink(simulate(SHORT), 0, 10)
             raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
 
 
+def _bench_recording():
+    spec = importlib.util.spec_from_file_location("bench_recording", ROOT / "scripts" / "bench_recording.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_measure_recording_overhead_reports_fraction_and_size(tmp_path):
-    out = rl.measure_recording_overhead(RunConfig(scenario=ScenarioParams(duration=1.0)), repeats=1, folder=tmp_path)
+    out = _bench_recording().measure_recording_overhead(RunConfig(scenario=ScenarioParams(duration=1.0)), repeats=1, folder=tmp_path)
     assert set(out) >= {"overhead_fraction", "file_bytes", "plain_s", "recorded_s"}
     assert out["file_bytes"] > 10_000 and out["plain_s"] > 0 and math.isfinite(out["overhead_fraction"])
     assert list(tmp_path.iterdir()) == []
@@ -369,14 +407,14 @@ def test_connect_to_a_closed_port_fails_before_simulating(capsys):
 
 def test_view_opens_the_recording_in_the_viewer(default_rrd, monkeypatch):
     calls = []
-    monkeypatch.setattr(rl, "launch_viewer", lambda argv: calls.append(argv) or 0)
+    monkeypatch.setattr(transport, "launch_viewer", lambda argv: calls.append(argv) or 0)
     monkeypatch.setenv("DISPLAY", ":0")
     assert cli.main(["view", str(default_rrd)]) == 0
     assert len(calls) == 1 and calls[0][-1] == str(default_rrd) and Path(calls[0][0]).name.startswith("rerun")
 
 
 def test_view_without_a_display_says_so_in_one_line(default_rrd, monkeypatch, capsys):
-    monkeypatch.setattr(rl, "launch_viewer", lambda argv: pytest.fail("viewer started"))
+    monkeypatch.setattr(transport, "launch_viewer", lambda argv: pytest.fail("viewer started"))
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
         monkeypatch.delenv(var, raising=False)
     assert cli.main(["view", str(default_rrd)]) == 2
@@ -384,10 +422,20 @@ def test_view_without_a_display_says_so_in_one_line(default_rrd, monkeypatch, ca
     assert err.count("\n") == 1 and "no display" in err and "--web-viewer" in err
 
 
+def test_transport_settings_set_on_the_package_reach_the_functions_that_read_them(monkeypatch):
+    monkeypatch.setattr(recording, "SPAWN_PORT", 12345)
+    assert transport.SPAWN_PORT == 12345 and recording.SPAWN_PORT == 12345
+    seam = lambda argv: 0  # noqa: E731
+    monkeypatch.setattr(recording, "launch_viewer", seam)
+    assert transport.launch_viewer is seam
+    monkeypatch.undo()
+    assert transport.SPAWN_PORT == 9876 and transport.launch_viewer is not seam
+
+
 @contextlib.contextmanager
 def _grpc_server(save: Path):
     """A real headless Rerun gRPC server on 127.0.0.1 that saves what it receives; always stopped."""
-    binary = rl.rerun_binary()
+    binary = transport.rerun_binary()
     assert binary, "no rerun binary"
     port = _free_port()
     log = open(save.with_suffix(".log"), "w")
@@ -429,20 +477,20 @@ def test_streaming_to_a_grpc_server_with_connect(tmp_path):
         done = _run_cli("run", "--duration", "2", "--connect", url, timeout=120)
         assert done.returncode == 0, done.stderr
         deadline = time.monotonic() + 30
-        while _saved_rows(saved, rl.VOLTAGE) < 1000 and time.monotonic() < deadline:
+        while _saved_rows(saved, recording.VOLTAGE) < 1000 and time.monotonic() < deadline:
             time.sleep(0.2)
     r = Recording(saved)
-    assert r.reader.recordings()[0].application_id == rl.APPLICATION_ID
-    np.testing.assert_array_equal(r.times_ns(rl.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(1000), 0.002))
+    assert r.reader.recordings()[0].application_id == recording.APPLICATION_ID
+    np.testing.assert_array_equal(r.times_ns(recording.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(1000), 0.002))
     expected = simulate(RunConfig(scenario=ScenarioParams(duration=2.0)))
-    np.testing.assert_array_equal(r.values(rl.VOLTAGE, "Scalars:scalars", 4), expected.voltage_V)
-    assert rl.META_SUMMARY in r.static and "world/hover/arm_x" in r.static
+    np.testing.assert_array_equal(r.values(recording.VOLTAGE, "Scalars:scalars", 4), expected.voltage_V)
+    assert recording.META_SUMMARY in r.static and "world/hover/arm_x" in r.static
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_spawn_starts_a_viewer_and_streams_to_it(tmp_path):
     """--spawn with a stand-in viewer: the real rerun binary, headless, saving what it receives."""
-    binary = rl.rerun_binary()
+    binary = transport.rerun_binary()
     port = _free_port()
     saved, pidfile, fake = tmp_path / "viewer.rrd", tmp_path / "viewer.pid", tmp_path / "fake-viewer"
     fake.write_text(
@@ -452,7 +500,7 @@ def test_spawn_starts_a_viewer_and_streams_to_it(tmp_path):
         f'exec "{binary}" --bind 127.0.0.1 --port {port} --save "{saved}"\n'
     )
     fake.chmod(0o755)
-    code = f"import sys; from hover_twin import cli, rerun_log; rerun_log.SPAWN_PORT = {port}; sys.exit(cli.main(['run', '--duration', '1', '--spawn']))"
+    code = f"import sys; from hover_twin import cli; from hover_twin.recording import transport; transport.SPAWN_PORT = {port}; sys.exit(cli.main(['run', '--duration', '1', '--spawn']))"
     env = dict(os.environ, PYTHONPATH=str(ROOT), RERUN_CLI_PATH=str(fake))
     try:
         # output to a file, not a pipe: the detached viewer inherits it and would keep a pipe open
@@ -460,7 +508,7 @@ def test_spawn_starts_a_viewer_and_streams_to_it(tmp_path):
             done = subprocess.run([sys.executable, "-c", code], stdout=log, stderr=subprocess.STDOUT, timeout=120, env=env, cwd=ROOT)
         assert done.returncode == 0, (tmp_path / "run.log").read_text()
         deadline = time.monotonic() + 30
-        while _saved_rows(saved, rl.VOLTAGE) < 500 and time.monotonic() < deadline:
+        while _saved_rows(saved, recording.VOLTAGE) < 500 and time.monotonic() < deadline:
             time.sleep(0.2)
     finally:
         if pidfile.exists():  # the viewer outlives the run (rr.spawn detaches it): stop it by its pid
@@ -472,7 +520,7 @@ def test_spawn_starts_a_viewer_and_streams_to_it(tmp_path):
                     time.sleep(0.1)
                 os.kill(pid, signal.SIGKILL)
     assert pidfile.exists(), "the viewer was not started"
-    np.testing.assert_array_equal(Recording(saved).times_ns(rl.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(500), 0.002))
+    np.testing.assert_array_equal(Recording(saved).times_ns(recording.VOLTAGE, "Scalars:scalars"), _time_ns(np.arange(500), 0.002))
 
 
 def test_an_interrupted_run_leaves_a_valid_recording_of_what_was_simulated(tmp_path):
@@ -496,15 +544,15 @@ def test_an_interrupted_run_leaves_a_valid_recording_of_what_was_simulated(tmp_p
     done = _verify(target)
     assert done.returncode == 0, done.stdout + done.stderr
     r = Recording(target)
-    times = r.times_ns(rl.VOLTAGE, "Scalars:scalars")
+    times = r.times_ns(recording.VOLTAGE, "Scalars:scalars")
     rows = len(times)
     assert 0 < rows < 300_000
     np.testing.assert_array_equal(times, _time_ns(np.arange(rows), 0.002))  # from 0, no gap, no duplicate
     for entity in PER_PERIOD_ENTITIES:  # every per-period entity got the same rows
         component = "Scalars:scalars" if entity in SCALAR_ENTITIES else ("Arrows3D:vectors" if entity.endswith("thrust") else "Transform3D:quaternion")
         assert len(r.times_ns(entity, component)) == rows, entity
-    assert r.static_field(rl.META_SUMMARY, "status") == ExitStatus.INTERRUPTED.value
-    assert r.static_field(rl.META_SUMMARY, "rows") == rows
+    assert r.static_field(recording.META_SUMMARY, "status") == ExitStatus.INTERRUPTED.value
+    assert r.static_field(recording.META_SUMMARY, "rows") == rows
     assert "interrupted" in out
     simulated = float(out.split("simulated / wall time")[1].split()[0])  # what the run reports it simulated
     assert rows == round(simulated / 0.002)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from . import lqr, paper
+from . import external, lqr, paper
 
 
 @njit(cache=True)
@@ -18,5 +18,7 @@ def step(kind, params, state, q_meas, q_des, cmd, internals):
         paper.step(params, state, q_meas, q_des, cmd, internals)
     elif kind == lqr.KIND:
         lqr.step(params, state, q_meas, q_des, cmd, internals)
+    elif kind == external.KIND:
+        external.step(params, state, q_meas, q_des, cmd, internals)
     else:
         cmd[:] = 0.0  # unknown kind: refused before any run (make_controller); never reached

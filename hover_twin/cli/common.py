@@ -1,9 +1,10 @@
-"""What the hover-twin subcommands share: exit codes, argument types, SIGTERM as an interrupt."""
+"""What the hover-twin subcommands share: exit codes and argument types."""
 
 from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 EXIT_OK, EXIT_USAGE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 3, 130
 
@@ -40,9 +41,9 @@ def whole_number(low: int):
     return parse
 
 
-class Terminate(KeyboardInterrupt):
-    """SIGTERM, handled like SIGINT: stop, keep what is finished."""
+class UsageError(Exception):
+    """Bad input found by a subcommand: one line for the user, exit code 2."""
 
 
-def raise_terminate(signum, frame):
-    raise Terminate()
+def add_config(parser: argparse.ArgumentParser, help_text: str = "configuration file (every key optional)") -> None:
+    parser.add_argument("--config", type=Path, metavar="FILE.toml", help=help_text)

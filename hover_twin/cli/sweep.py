@@ -1,4 +1,4 @@
-"""The ``sweep`` and ``check-gains`` subcommands, added to the ``hover-twin`` parser by :func:`register`.
+"""``hover-twin sweep``: a family of closed-loop runs, one output row per run.
 
 Exit codes as for ``run``: 0 done (runs that diverged or faulted are rows of the output, not an
 error of the command), 2 bad input (one line on stderr), 130 interrupted (SIGINT/SIGTERM: every
@@ -8,20 +8,18 @@ finished run is kept in ``PATH.part``; ``--resume`` continues).
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
 from typing import Any
 
-from .cli_common import EXIT_INTERRUPTED, EXIT_OK, positive_float, raise_terminate, whole_number
-from .params import CONTROLLERS, SCENARIOS
-
+from ..params import CONTROLLERS, SCENARIOS
+from ..signals import terminate_as_interrupt
+from .common import EXIT_INTERRUPTED, EXIT_OK, add_config, positive_float, whole_number
 
 
 def register(subparsers) -> None:
-    """Add ``sweep`` and ``check-gains`` to the ``hover-twin`` subparsers; each sets ``func``."""
     sw = subparsers.add_parser("sweep", help="a family of closed-loop runs, one output row per run")
-    sw.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file; its [sweep] table sets the sampling")
+    add_config(sw, "configuration file; its [sweep] table sets the sampling")
     sw.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="roll = pitch = yaw (default) or every combination")
     sw.add_argument("--angles", default="5:25:5", metavar="START:STOP:STEP", help="initial angles in deg (default 5:25:5), or A,B,C")
     sw.add_argument("--scenario", action="append", choices=SCENARIOS, help="repeatable; default pitch and roll")
@@ -35,17 +33,9 @@ def register(subparsers) -> None:
     sw.add_argument("--batch-size", type=whole_number(1), default=128, metavar="N", help="runs advanced together per batch (default 128)")
     sw.set_defaults(func=cmd_sweep)
 
-    cg = subparsers.add_parser("check-gains", help="the gain condition (43) and Assumption 2, analysed and tried on the plant")
-    cg.add_argument("--config", type=Path, metavar="FILE.toml", help="configuration file (gains, estimates, plant)")
-    cg.add_argument("--no-sweep", action="store_true", help="the analysis only, without the B scale sweep")
-    cg.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="family for the B scale sweep (default diagonal)")
-    cg.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run of the B scale sweep, s")
-    cg.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="threads of the compiled batched core (default 0: one per core)")
-    cg.set_defaults(func=cmd_check_gains)
 
-
-def _load(args) -> tuple[Any, dict]:
-    from .config import build_config, read_toml
+def load_config_and_doc(args) -> tuple[Any, dict]:
+    from ..config import build_config, read_toml
 
     doc = read_toml(args.config) if args.config is not None else {}
     overrides: dict[str, dict[str, Any]] = {}
@@ -55,23 +45,22 @@ def _load(args) -> tuple[Any, dict]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import parse_vary, part_path, parse_angles, run_sweep, summarize, sweep_settings
+    from ..sweep import parse_vary, part_path, parse_angles, run_sweep, summarize, sweep_settings
 
-    config, doc = _load(args)
+    config, doc = load_config_and_doc(args)
     settings = sweep_settings(doc, {"samples": args.samples} if args.samples is not None else None)
     angles = parse_angles(args.angles)
     vary = tuple(parse_vary(text) for text in args.vary or ())
     if len({a.key for a in vary}) != len(vary):
-        from .config import ConfigError
+        from ..config import ConfigError
 
         raise ConfigError("--vary: each key at most once")
     scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else ("pitch", "roll")
     if args.resume and args.out is None:
-        from .output import OutputError
+        from ..output import OutputError
 
         raise OutputError("--resume: needs --out PATH")
-    previous = signal.signal(signal.SIGTERM, raise_terminate)
-    try:
+    with terminate_as_interrupt():
         outcome = run_sweep(
             config,
             settings,
@@ -86,8 +75,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             max_batch=args.batch_size,
             progress=sys.stderr.isatty(),
         )
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     head = f"sweep: {len(outcome.rows)} of {outcome.planned} runs"
     if outcome.resumed:
         head += f" ({outcome.resumed} from the earlier output)"
@@ -103,25 +90,3 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_check_gains(args: argparse.Namespace) -> int:
-    from .gains import analyse, format_analysis, format_scale_sweep, scale_sweep
-
-    config, _ = _load(args)
-    print(format_analysis(analyse(config)))
-    if args.no_sweep:
-        return EXIT_OK
-    print()
-    from .sweep import CONVERGED_DEG, TAIL_FRACTION
-
-    family = "every combination of 5..25 deg" if args.ics == "grid" else "roll = pitch = yaw = 5..25 deg"
-    print(
-        f"empirical: the paper's family ({family}, pitch and roll) with the true B (b and d) scaled; a factor passes when "
-        f"every run completes with its error angle below {CONVERGED_DEG:g} deg over the last {100 * TAIL_FRACTION:g} % of the run"
-    )
-    previous = signal.signal(signal.SIGTERM, raise_terminate)
-    try:
-        result = scale_sweep(config, ics=args.ics, workers=args.workers)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    print(format_scale_sweep(result, config))
-    return EXIT_OK

@@ -1,0 +1,114 @@
+"""Names, colours and the default layout of a recording: entity paths, series styles, blueprint.
+
+Everything a reader of a recording (or a test) needs to find a signal is defined here; the other
+modules of the package only use these names.
+"""
+
+from __future__ import annotations
+
+import math
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from ..params import RunConfig
+
+APPLICATION_ID = "hover_twin"
+TIMELINE = "sim_time"
+
+SPIN_DISPLAY_SCALE = 1.0 / 50.0  # logged rotor angle = true hinge angle * this (see the package docstring)
+THRUST_ARROW_M_PER_N = 0.25  # arrow length per newton of thrust (2 V: 12 mm, 10 V: 0.3 m, 24 V: 1.7 m)
+GHOST_RGBA = (40, 190, 80, 110)
+GHOST_INFLATE = (1.0, 1.0, 1.0)  # ghost arm half sizes = arm half sizes * this + GHOST_PAD
+GHOST_PAD = 0.008  # m: the ghost shows around the arms when it covers them
+
+# entity paths
+WORLD = "world"
+STAND = "world/stand"
+FRAME_BODY = "hover"
+DESIRED = "world/desired"
+EVENTS = "events"
+AXES = ("roll", "pitch", "yaw")
+ATTITUDE = {axis: f"attitude/{axis}" for axis in AXES}
+ATTITUDE_SERIES = ("actual", "desired", "measured")
+ERROR_ANGLE = "error/angle"
+ERROR_EV = "error/e_v"
+VOLTAGE = "voltage/V"
+VOLTAGE_REF = "voltage/reference"
+ROTOR_SPEED = "rotors/speed"
+CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}
+META_CONFIG = "metadata/config"
+META_PARAMETERS = "metadata/parameters"
+META_SUMMARY = "metadata/summary"
+
+BLUE, ORANGE, GREY, RED = (31, 119, 180), (255, 127, 14), (150, 150, 150, 150), (214, 39, 40)
+TRIPLE = ((214, 39, 40), (44, 160, 44), (31, 119, 180))  # components 1, 2, 3: red, green, blue
+QUAD = ((31, 119, 180), (214, 39, 40), (23, 190, 207), (255, 127, 14))  # V1..V4 / rotors 1..4
+THRUST_RGB = (235, 180, 0)
+
+
+def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
+    """(entity, SeriesLines) of every time series entity: names and colours, logged once, static."""
+    styles: list[tuple[str, rr.SeriesLines]] = []
+
+    def style(entity: str, names, colors, widths=None):
+        styles.append((entity, rr.SeriesLines(names=list(names), colors=list(colors), widths=widths)))
+
+    for axis in AXES:
+        style(ATTITUDE[axis], ATTITUDE_SERIES, [BLUE, ORANGE, GREY], [2.0, 2.0, 1.0])
+    style(ERROR_ANGLE, ["error angle"], [RED])
+    style(ERROR_EV, ["e_v1", "e_v2", "e_v3"], TRIPLE)
+    style(VOLTAGE, [f"V{i}" for i in range(1, 5)], QUAD)
+    refs = ["bias V_b"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
+    style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
+    style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], QUAD)
+    for prefix, entity in CONTROLLER.items():
+        label = "e_f" if prefix == "ef" else prefix
+        style(entity, [f"{label}{i}" for i in (1, 2, 3)], TRIPLE)
+    return styles
+
+
+def blueprint(active_tab: int | str = 0) -> rrb.Blueprint:
+    """The default layout: the 3D test bed large, the time series in tabs beside it."""
+
+    def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=f"{name} [{unit}]" if unit else name, plot_legend=rrb.PlotLegend(visible=True))
+
+    attitude = rrb.Vertical(*(plot(ATTITUDE[a], a.capitalize(), "deg") for a in AXES), name="Attitude")
+    error = rrb.Vertical(plot(ERROR_ANGLE, "Attitude error angle", "deg"), plot(ERROR_EV, "Error quaternion e_v"), name="Error")
+    voltages = rrb.Vertical(
+        rrb.TimeSeriesView(origin="voltage", name="Motor voltages V1..V4, bias and limit [V]", plot_legend=rrb.PlotLegend(visible=True)),
+        plot(ROTOR_SPEED, "Rotor speeds", "rad/s"),
+        row_shares=[3, 2],
+        name="Voltages",
+    )
+    controller = rrb.Vertical(
+        plot(CONTROLLER["u"], "Virtual input u", "V^2"),
+        plot(CONTROLLER["p"], "Filter state p"),
+        plot(CONTROLLER["eta"], "Filter state eta"),
+        plot(CONTROLLER["ef"], "Filtered error e_f"),
+        name="Controller",
+    )
+    info = rrb.Vertical(
+        rrb.TextDocumentView(origin=META_SUMMARY, name="Summary"),
+        rrb.Horizontal(
+            rrb.TextDocumentView(origin=META_PARAMETERS, name="Parameters"),
+            rrb.TextDocumentView(origin=META_CONFIG, name="Configuration (TOML)"),
+        ),
+        name="Run info",
+    )
+    scene = rrb.Spatial3DView(
+        origin=WORLD,
+        name="Test bed (frame, desired attitude in green, thrust arrows)",
+        background=(245, 245, 245),
+        eye_controls=rrb.EyeControls3D(position=(0.55, -0.75, 0.85), look_target=(0.0, 0.0, 0.45), eye_up=(0.0, 0.0, 1.0)),
+    )
+    left = rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[5, 1])
+    tabs = rrb.Tabs(attitude, error, voltages, controller, info, active_tab=active_tab)
+    return rrb.Blueprint(
+        rrb.Horizontal(left, tabs, column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE),
+        collapse_panels=False,
+    )

@@ -1,0 +1,215 @@
+"""Where a recording goes: an .rrd file, a spawned viewer, a gRPC server; and opening a file in
+the viewer.
+
+Tests replace ``SPAWN_PORT`` and ``launch_viewer`` on this module (``transport.SPAWN_PORT = ...``):
+:func:`spawn_viewer` and :func:`view` read them from here at call time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import urllib.parse
+import uuid
+from pathlib import Path
+from typing import Iterator
+
+import rerun as rr
+
+from ..output import publish
+from ..params import RunConfig
+from ..result import SimResult
+from ..signals import interrupts_deferred
+from .layout import blueprint
+from .sink import DEFAULT_BATCH_S, DEFAULT_LATENCY_S, RecordingSink, new_recording, threaded_by_default
+
+DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
+SPAWN_PORT = 9876  # where ``--spawn`` starts the viewer (Rerun's default)
+
+
+class RecordingError(ValueError):
+    """A recording option cannot be used (bad URL, no server); one line for the user."""
+
+
+def rerun_binary() -> str | None:
+    """The ``rerun`` CLI/viewer binary that rerun-sdk installs (``$RERUN_CLI_PATH`` first), or None."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+
+        bundled = Path(rerun_cli.__file__).resolve().parent / "rerun"
+        if bundled.is_file():
+            return str(bundled)
+    except ImportError:
+        pass
+    return shutil.which("rerun")
+
+
+def grpc_url(text: str | None) -> str:
+    """A gRPC proxy URL from ``--connect``'s argument: none = the default, a port = on 127.0.0.1."""
+    if text is None or text == "":
+        return DEFAULT_GRPC_URL
+    if text.isdigit():
+        port = int(text)
+        if not 0 < port < 65536:
+            raise RecordingError(f"--connect: port out of range: {text}")
+        return f"rerun+http://127.0.0.1:{port}/proxy"
+    try:
+        rr.GrpcSink(text)
+    except Exception as exc:
+        raise RecordingError(f"--connect: {str(exc).splitlines()[0]}") from None
+    return text
+
+
+def check_reachable(url: str, timeout_s: float = 2.0, flag: str = "--connect") -> None:
+    """Fail before simulating if nothing listens at the URL's host and port."""
+    parsed = urllib.parse.urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "https://", 1))
+    host = parsed.hostname or "127.0.0.1"
+    try:
+        port = parsed.port or (443 if parsed.scheme == "https" else 80)
+    except ValueError:
+        raise RecordingError(f"{flag}: bad port in {url}") from None
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise RecordingError(f"{flag}: no Rerun server at {url} ({exc.strerror or exc})") from None
+
+
+def spawn_viewer(rec: rr.RecordingStream, port: int | None = None) -> str:
+    """Start a Rerun viewer listening on ``port`` (default ``SPAWN_PORT``; reused if one runs
+    there); return its proxy URL."""
+    port = SPAWN_PORT if port is None else port
+    try:
+        rr.spawn(port=port, connect=False, executable_path=rerun_binary(), recording=rec)
+    except Exception as exc:
+        raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    try:  # rr.spawn waits for the port a few seconds and only warns: a viewer without a display dies
+        check_reachable(url, timeout_s=1.0, flag="--spawn")
+    except RecordingError:
+        raise RecordingError(f"--spawn: the viewer did not start listening on port {port} (no display?)") from None
+    return url
+
+
+@contextlib.contextmanager
+def open_recording(
+    config: RunConfig,
+    *,
+    rrd: Path | str | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+    plant=None,
+    recording_id: str | uuid.UUID | None = None,
+    batch_s: float = DEFAULT_BATCH_S,
+    latency_s: float = DEFAULT_LATENCY_S,
+    flush_timeout_s: float = 30.0,
+    threaded: bool | None = None,
+) -> Iterator[RecordingSink]:
+    """A recording stream with the requested sinks and the default blueprint; yields its sink.
+
+    ``rrd``: the recording goes to a temporary file beside ``rrd`` that is renamed onto it only after
+    the stream is closed (footer written): a crash never leaves a half file under the final name.
+    The block ending normally or by KeyboardInterrupt (what was sent is a valid recording) keeps
+    the file; any other exception removes it. Interrupts are held while the file is closed.
+    ``spawn``: start a viewer and stream to it. ``connect``: a gRPC proxy URL to stream to.
+    ``plant``: the compiled model the run uses (default: the one ``simulate`` would build).
+    ``threaded``: send from a worker thread (default: :func:`~.sink.threaded_by_default`).
+    """
+    rrd = Path(rrd) if rrd is not None else None
+    tmp: Path | None = None
+    if rrd is not None:
+        fd, name = tempfile.mkstemp(prefix=f".{rrd.name}.", suffix=".part", dir=rrd.parent if str(rrd.parent) else ".")
+        os.close(fd)
+        tmp = Path(name)
+    rec = sink = None
+    try:
+        rec = new_recording(config, recording_id=recording_id)
+        urls = []
+        if spawn:
+            urls.append(spawn_viewer(rec))
+        if connect is not None:
+            urls.append(grpc_url(connect))
+        sinks = [rr.FileSink(str(tmp))] if tmp is not None else []
+        sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # no duplicate sinks
+        rec.set_sinks(*sinks, default_blueprint=blueprint())
+        if threaded is None:
+            threaded = threaded_by_default()
+        sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s, threaded=threaded)
+        yield sink
+    except BaseException as exc:
+        keep = isinstance(exc, KeyboardInterrupt)
+        with interrupts_deferred():
+            if sink is not None:
+                sink.close(raise_error=False)  # what was handed over is sent first
+            if rec is not None:
+                rec.disconnect()
+            if tmp is not None:
+                if keep and rrd is not None:
+                    publish(tmp, rrd)
+                else:
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(tmp)
+        raise
+    else:
+        with interrupts_deferred():
+            sink.close()
+            if urls:
+                _flush_quietly(rec, flush_timeout_s)
+            rec.disconnect()  # closes the file: footer written
+            if tmp is not None:
+                publish(tmp, rrd)
+
+
+def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:
+    try:
+        rec.flush(timeout_sec=timeout_s)
+    except Exception as exc:  # a viewer that went away must not cost the run's files
+        print(f"hover-twin: warning: streaming: {str(exc).splitlines()[0] if str(exc) else exc}", file=sys.stderr)
+
+
+def record_run(config: RunConfig, *, plant=None, **sinks) -> SimResult:
+    """Simulate ``config`` and record it (``rrd=``, ``spawn=``, ``connect=`` as in :func:`open_recording`)."""
+    from ..simulate import simulate
+
+    with open_recording(config, plant=plant, **sinks) as sink:
+        result = simulate(config, plant=plant, on_chunk=sink)
+        sink.finish(result)
+    return result
+
+
+def is_rrd(path: Path | str) -> bool:
+    """Whether ``path`` starts like a Rerun recording (magic ``RRF``)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(3) == b"RRF"
+    except OSError:
+        return False
+
+
+def launch_viewer(argv: list[str]) -> int:
+    """Run the viewer binary with ``argv`` and wait for it (a seam for tests)."""
+    return subprocess.call(argv)
+
+
+def view(path: Path | str) -> int:
+    """Open a recording in the Rerun viewer; returns the viewer's exit code."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(f"view: no such file: {path}")
+    if path.is_dir():
+        raise RecordingError(f"view: {path} is a directory")
+    if not is_rrd(path):
+        raise RecordingError(f"view: {path} is not a Rerun recording (.rrd)")
+    binary = rerun_binary()
+    if binary is None:
+        raise RecordingError("view: the Rerun viewer is not installed (it comes with rerun-sdk)")
+    if sys.platform.startswith("linux") and not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        raise RecordingError(f"view: no display here (DISPLAY and WAYLAND_DISPLAY unset); try: rerun --web-viewer {path}")
+    return launch_viewer([binary, str(path)])

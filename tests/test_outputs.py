@@ -1,0 +1,123 @@
+"""Output paths taken for what they are (file, symlink, FIFO, device, -), failed writes as one line
+and exit 3 with nothing destroyed, and no hang after a signal or a full disk. Real files, pipes
+and size limits; no mocks."""
+
+import os
+import resource
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from hover_twin.output import CSV_COLUMNS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def hover(*args, limit_bytes=None, **kwargs):
+    """hover-twin in a subprocess; ``limit_bytes`` caps the size of any file it writes (a full disk)."""
+
+    def cap():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails with EFBIG instead of killing
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "hover_twin", *args],
+        env=env,
+        preexec_fn=cap if limit_bytes is not None else None,
+        **{"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, **kwargs},
+    )
+
+
+def finish(proc, timeout=120):
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, (out or b"").decode(), (err or b"").decode()
+
+
+def test_a_symlink_stays_a_link_and_its_target_gets_the_rows(tmp_path):
+    target = tmp_path / "real.csv"
+    target.write_text("old\n")
+    link = tmp_path / "link.csv"
+    link.symlink_to(target)
+    code, out, err = finish(hover("run", "--duration", "1", "--csv", str(link)))
+    assert code == 0, err
+    assert link.is_symlink() and os.readlink(link) == str(target)
+    lines = target.read_text().splitlines()
+    assert lines[0].split(",") == list(CSV_COLUMNS) and len(lines) == 501
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.csv", "real.csv"]  # no temporary left
+
+
+def test_a_fifo_gets_every_row_and_stays_a_fifo(tmp_path):
+    fifo = tmp_path / "rows.fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    code, out, err = finish(hover("run", "--duration", "2", "--csv", str(fifo)))
+    reader.join(timeout=30)
+    assert code == 0, err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    lines = got[0].splitlines()
+    assert lines[0].split(",") == list(CSV_COLUMNS) and len(lines) == 1001
+    assert [p.name for p in tmp_path.iterdir()] == ["rows.fifo"]
+
+
+def test_a_character_device_is_written_not_replaced():
+    code, out, err = finish(hover("run", "--duration", "1", "--csv", "/dev/null"))
+    assert code == 0, err
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+def test_csv_to_stdout_with_the_summary_on_stderr():
+    code, out, err = finish(hover("run", "--duration", "1", "--csv", "-"))
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0].split(",") == list(CSV_COLUMNS) and len(lines) == 501
+    assert "max error angle" in err and "max error angle" not in out
+
+
+def test_csv_to_a_pipe_that_closes_early_ends_quietly():
+    head = subprocess.Popen(["head", "-n", "3"], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    proc = hover("run", "--duration", "60", "--csv", "-", stdout=head.stdin)
+    head.stdin.close()
+    first = head.stdout.read().decode().splitlines()
+    head.wait(timeout=30)
+    code, _, err = finish(proc)
+    assert len(first) == 3 and first[0].startswith("time_s,")
+    assert code in (0, 130) and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_a_full_disk_during_the_run_is_one_line_exit_3_and_destroys_nothing(tmp_path, existing):
+    out = tmp_path / "run.csv"
+    if existing:
+        out.write_text("an earlier result\n")
+    code, stdout, err = finish(hover("run", "--duration", "20", "--csv", str(out), limit_bytes=200_000))
+    assert code == 3, err
+    lines = [line for line in err.splitlines() if line]
+    assert lines == [f"hover-twin: error: --csv {out}: File too large"], err
+    assert "status" in stdout and "output error" in stdout
+    assert [p.name for p in tmp_path.iterdir()] == (["run.csv"] if existing else [])
+    if existing:
+        assert out.read_text() == "an earlier result\n"
+
+
+def test_sigterm_while_a_fifo_output_has_no_reader_ends_within_5_s(tmp_path):
+    """Opening a FIFO with no reader blocks inside the OS; the signal still ends the process."""
+    fifo = tmp_path / "nobody.fifo"
+    os.mkfifo(fifo)
+    proc = hover("run", "--duration", "5", "--csv", str(fifo))
+    time.sleep(3.0)  # imported and blocked in open()
+    assert proc.poll() is None
+    start = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    code, _, err = finish(proc, timeout=20)
+    assert time.monotonic() - start < 5.0
+    assert code == 130 and "Traceback" not in err
+    assert [p.name for p in tmp_path.iterdir()] == ["nobody.fifo"]
