@@ -82,7 +82,8 @@ class CsvSink:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         assert self._writer is not None
-        if not self.failed and (exc_type is None or issubclass(exc_type, KeyboardInterrupt)):  # whole rows only: keep them
+        # whole rows only: kept after an interrupt, and when another output failed to write
+        if not self.failed and (exc_type is None or issubclass(exc_type, (KeyboardInterrupt, WriteFailed))):
             self._writer.commit()
         else:
             self._writer.abort()

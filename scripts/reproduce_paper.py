@@ -33,12 +33,11 @@ sys.path.insert(0, str(ROOT))
 from hover_twin.core.batch import run_batch  # noqa: E402
 from hover_twin.gains import analyse, scale_sweep  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
-from hover_twin.params import RunConfig, ScenarioParams  # noqa: E402
+from hover_twin.params import AXES, RunConfig, ScenarioParams  # noqa: E402
 from hover_twin.sweep import PAPER_ANGLES, SweepSettings, execute, plan  # noqa: E402
 
 BAND_DEG = 2.0  # per-axis settling band
 CLAIM_S = 4.0  # "effective tracking of the desired commands within 4 seconds"
-AXES = ("roll", "pitch", "yaw")
 
 FIGURES = {
     # key: (scenario, initial angles, noise?, (angles figure, voltages figure), title)

@@ -14,8 +14,8 @@ paper's 10 % quaternion noise and the 8192-count encoders, seeds 0..N-1; one axi
   (c) a constant body torque on x, y or z, grown until a run diverges or leaves 5 deg
   (d) Ornstein-Uhlenbeck gusts (time constant 0.5 s) of growing standard deviation on all axes
   (e) one motor at 50 % thrust and drag torque from t = 5 s, each motor in turn
-  (f) measurement delay 0..10 control periods
-  (g) first-order motor lag 0..50 ms
+  (f) measurement delay 0..10 control periods (and on to 50, to find where it breaks)
+  (g) first-order motor lag 0..50 ms (and on to 200 ms)
 
 For each value: RMS error angle for t >= 10 s, max error angle for t >= 4 s, the fraction of periods
 with a motor at V_max, and the breaking point: the first value at which a run faults, diverges
@@ -130,11 +130,7 @@ def axis_table(title: str, unit: str, values, table: dict) -> list[str]:
 
 
 def plot_axis(path: Path, title: str, xlabel: str, xs, table: dict, log: bool = False) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for c in CONTROLLERS:
         for ax, key, ylabel in zip(axes, ("rms", "max", "sat"), ("RMS error, t >= 10 s [deg]", "max error, t >= 4 s [deg]", "periods at V_max")):
@@ -147,6 +143,47 @@ def plot_axis(path: Path, title: str, xlabel: str, xs, table: dict, log: bool = 
     axes[1].axhline(LIMIT_DEG, color="grey", lw=0.8, ls="--")
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_scale(path: Path, scale: dict) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for c in CONTROLLERS:
+        s = scale[c]
+        ax.plot(s.factors, s.worst_error_deg, marker="o", label=LABELS[c])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.axhline(5.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("B scale factor")
+    ax.set_ylabel("worst last-quarter error [deg]")
+    ax.set_title("(a) Input-gain uncertainty")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_bars(path: Path, title: str, labels, values: dict) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    width = 0.8 / len(CONTROLLERS)
+    for j, c in enumerate(CONTROLLERS):
+        ax.bar([i + j * width for i in range(len(labels))], values[c], width, label=LABELS[c])
+    ax.set_xticks([i + width * (len(CONTROLLERS) - 1) / 2 for i in range(len(labels))], labels)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -196,14 +233,17 @@ def main(argv=None) -> int:
         s = scale[c]
         rng = "none" if math.isnan(s.smallest) else f"{s.smallest:.3g} .. {s.largest:.3g}"
         report.append(f"\n{c}: converges for B factors {rng} of those tried.")
+    plot_scale(args.out / "robustness_a_b_scale.png", scale)
+    report += ["", "![(a) B scale](robustness_a_b_scale.png)", ""]
     headline.append(("B scale range (converged)", *(("none" if math.isnan(scale[c].smallest) else f"{scale[c].smallest:.3g} .. {scale[c].largest:.3g}") for c in CONTROLLERS)))
     report.append("")
 
     axes_spec = [
         ("b", "(b) Measurement noise", "sensor.noise", (0.0, 0.025, 0.05, 0.1, 0.15, 0.2), "", "relative quaternion noise sigma", False),
         ("d", "(d) Gusts (Ornstein-Uhlenbeck, T = 0.5 s)", "disturbance.gust_std", tuple((s, s, s) for s in (0.0, 0.02, 0.05, 0.1, 0.2, 0.4)), "N m", "gust std per axis [N m]", False),
-        ("f", "(f) Measurement delay", "faults.sensor_delay_periods", (0, 1, 2, 3, 5, 7, 10), "periods", "delay [control periods of 2 ms]", False),
-        ("g", "(g) Motor lag", "plant.motor_time_constant", (0.0, 0.005, 0.01, 0.02, 0.03, 0.05), "s", "motor time constant [s]", False),
+        # beyond the 0..10 periods and 0..50 ms asked for, until something breaks
+        ("f", "(f) Measurement delay", "faults.sensor_delay_periods", (0, 1, 2, 3, 5, 7, 10, 15, 20, 30, 50), "periods", "delay [control periods of 2 ms]", False),
+        ("g", "(g) Motor lag", "plant.motor_time_constant", (0.0, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2), "s", "motor time constant [s]", False),
     ]
     for tag, title, key, values, unit, xlabel, log in axes_spec:
         b = dataclasses.replace(base, disturbance=dataclasses.replace(base.disturbance, gust_time_constant=0.5)) if tag == "d" else base
@@ -233,7 +273,9 @@ def main(argv=None) -> int:
             cells.append(f"{held:.3g} / {broke:.3g} N m")
         report.append(f"| {name} | " + " | ".join(cells) + " |")
         headline.append((f"body torque {name} held", *(f"{torque_rows[(c, axis)][0]:.3g} N m" for c in CONTROLLERS)))
-    report.append("")
+    plot_bars(args.out / "robustness_c_torque.png", "(c) Largest constant body torque held [N m]", ("x (roll)", "y (pitch)", "z (yaw)"),
+              {c: [torque_rows[(c, a)][0] for a in range(3)] for c in CONTROLLERS})  # fmt: skip
+    report += ["", "![(c) torques](robustness_c_torque.png)", ""]
 
     # (e) one motor at 50 % from t = 5 s
     report += ["## (e) One motor at 50 % thrust and drag torque from t = 5 s", ""]
@@ -241,6 +283,9 @@ def main(argv=None) -> int:
     table = run_axis(motor_base, "faults.motor", (0, 1, 2, 3, 4), args.seeds)
     report += axis_table("faults.motor (0: none)", "", (0, 1, 2, 3, 4), table)
     worst = {c: max(table[(c, m)]["max"] for m in (1, 2, 3, 4)) for c in CONTROLLERS}
+    plot_bars(args.out / "robustness_e_motor.png", "(e) Max error after 4 s, one motor at 50 % from 5 s [deg]", ("none", "1", "2", "3", "4"),
+              {c: [table[(c, m)]["max"] for m in (0, 1, 2, 3, 4)] for c in CONTROLLERS})  # fmt: skip
+    report += ["", "![(e) motor fault](robustness_e_motor.png)"]
     headline.append(("worst max error, a motor at 50 %", *(f"{worst[c]:.2f} deg" for c in CONTROLLERS)))
     report.append("")
 

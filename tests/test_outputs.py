@@ -35,6 +35,21 @@ def hover(*args, limit_bytes=None, **kwargs):
     )
 
 
+def wait_blocked_on_fifo(proc, timeout=60.0) -> None:
+    """Until a thread of ``proc`` waits for a FIFO's other end (the kernel's wait_for_partner)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        assert proc.poll() is None, "the process ended before it blocked"
+        for task in Path(f"/proc/{proc.pid}/task").iterdir():
+            try:
+                if (task / "wchan").read_text().strip() == "wait_for_partner":
+                    return
+            except OSError:
+                pass
+        time.sleep(0.05)
+    raise AssertionError("never blocked on the FIFO")
+
+
 def finish(proc, timeout=120):
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, (out or b"").decode(), (err or b"").decode()
@@ -113,11 +128,63 @@ def test_sigterm_while_a_fifo_output_has_no_reader_ends_within_5_s(tmp_path):
     fifo = tmp_path / "nobody.fifo"
     os.mkfifo(fifo)
     proc = hover("run", "--duration", "5", "--csv", str(fifo))
-    time.sleep(3.0)  # imported and blocked in open()
-    assert proc.poll() is None
+    wait_blocked_on_fifo(proc)
     start = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     code, _, err = finish(proc, timeout=20)
     assert time.monotonic() - start < 5.0
     assert code == 130 and "Traceback" not in err
     assert [p.name for p in tmp_path.iterdir()] == ["nobody.fifo"]
+
+
+def _verify_rrd(path) -> bool:
+    from hover_twin.recording.transport import rerun_binary
+
+    return subprocess.run([rerun_binary(), "rrd", "verify", str(path)], capture_output=True).returncode == 0
+
+
+def test_an_rrd_fifo_gets_a_whole_recording_and_an_rrd_symlink_stays_a_link(tmp_path):
+    fifo = tmp_path / "live.rrd"
+    os.mkfifo(fifo)
+    got = tmp_path / "copy.rrd"
+    reader = subprocess.Popen(["sh", "-c", f"cat '{fifo}' > '{got}'"])
+    code, _, err = finish(hover("run", "--duration", "2", "--rrd", str(fifo)))
+    reader.wait(timeout=30)
+    assert code == 0, err
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and _verify_rrd(got)
+    real = tmp_path / "real.rrd"
+    link = tmp_path / "link.rrd"
+    link.symlink_to(real)
+    code, _, err = finish(hover("run", "--duration", "2", "--rrd", str(link)))
+    assert code == 0, err
+    assert link.is_symlink() and _verify_rrd(real)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.rrd", "link.rrd", "live.rrd", "real.rrd"]
+
+
+def test_a_full_disk_under_an_rrd_is_one_line_exit_3_and_keeps_the_old_file(tmp_path):
+    out = tmp_path / "run.rrd"
+    out.write_text("an earlier recording\n")
+    start = time.monotonic()
+    code, stdout, err = finish(hover("run", "--duration", "20", "--rrd", str(out), limit_bytes=300_000))
+    assert time.monotonic() - start < 30
+    assert code == 3, err
+    assert f"hover-twin: error: --rrd {out}: File too large" in err.splitlines()
+    assert out.read_text() == "an earlier recording\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]
+
+
+def test_sigterm_while_the_rrd_sink_is_blocked_ends_within_5_s(tmp_path):
+    """An .rrd FIFO nobody reads: Rerun's sink blocks inside native code, where Python cannot
+    deliver a signal; the exit deadline still ends the process."""
+    fifo = tmp_path / "stuck.rrd"
+    os.mkfifo(fifo)
+    csv = tmp_path / "rows.csv"
+    proc = hover("run", "--duration", "30", "--rrd", str(fifo), "--csv", str(csv))
+    wait_blocked_on_fifo(proc)
+    time.sleep(1.0)  # the run goes on into the recording's close
+    start = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    code, _, err = finish(proc, timeout=20)
+    assert time.monotonic() - start < 5.0
+    assert code == 130, err
+    assert [p.name for p in tmp_path.iterdir()] == ["stuck.rrd"]  # no temporary CSV left behind

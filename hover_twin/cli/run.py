@@ -10,6 +10,7 @@ from typing import Any
 
 from ..config import load_config
 from ..metrics import compute
+from ..files import WriteFailed
 from ..output import CsvSink, check_writable
 from ..params import CONTROLLERS, IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
@@ -84,8 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     csv_target = check_writable(args.csv, "--csv") if args.csv is not None else None
     recording = args.rrd is not None or args.spawn or args.connect is not None
-    if args.rrd is not None:
-        check_writable(args.rrd, "--rrd")
+    rrd_target = check_writable(args.rrd, "--rrd") if args.rrd is not None else None
     if args.connect is not None:
         from ..recording import RecordingError, check_reachable, grpc_url
 
@@ -100,7 +100,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running
     # SIGTERM ends the run like SIGINT from before the first output file exists
-    with terminate_as_interrupt(), contextlib.ExitStack() as outputs:
+    with terminate_as_interrupt(), _output_failure() as failure, contextlib.ExitStack() as outputs:
         observers = []
         if args.csv is not None:
             observers.append(outputs.enter_context(CsvSink(csv_target)))
@@ -109,18 +109,21 @@ def cmd_run(args: argparse.Namespace) -> int:
             from ..recording import RecordingError, open_recording
 
             try:
-                recorder = outputs.enter_context(open_recording(config, rrd=args.rrd, spawn=args.spawn, connect=args.connect, plant=plant))
+                recorder = outputs.enter_context(open_recording(config, rrd=rrd_target, spawn=args.spawn, connect=args.connect, plant=plant))
             except RecordingError as exc:
                 raise UsageError(str(exc)) from None
             observers.append(recorder)
         result = simulate(config, plant=plant, on_chunk=observers)
         if recorder is not None:
             recorder.finish(result)  # the rest of the rows, the events, the summary
+    if failure.error is not None and result.status is not ExitStatus.OUTPUT_ERROR:  # failed as the file was closed
+        result.status, result.message = ExitStatus.OUTPUT_ERROR, str(failure.error)
     # with the CSV on standard output the summary goes to standard error
     summary_stream = sys.stderr if csv_target is not None and csv_target.stdout else sys.stdout
     print(format_summary(result), file=summary_stream)
     if result.status is ExitStatus.OUTPUT_ERROR:
         print(f"hover-twin: error: {result.message}", file=sys.stderr)
+        return EXIT_FAULT
     if result.status is ExitStatus.INTERRUPTED:
         return EXIT_INTERRUPTED
     return EXIT_OK if result.status.ok else EXIT_FAULT
@@ -130,3 +133,17 @@ def _controller_label(c: RunConfig) -> str:
     if c.controller.name == "lqr":
         return f"lqr (Quanser's LQR, V_bias {c.lqr.bias_voltage:g} V)"
     return "paper (quaternion output feedback, eqs. 17-19 and 30-31)"
+
+
+class _output_failure(contextlib.AbstractContextManager):
+    """Holds a WriteFailed raised while the outputs are closed (after the run), so that the
+    summary still appears and the exit code says so."""
+
+    def __init__(self):
+        self.error: WriteFailed | None = None
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None and issubclass(exc_type, WriteFailed):
+            self.error = exc
+            return True
+        return False

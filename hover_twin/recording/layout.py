@@ -11,7 +11,7 @@ import math
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..params import RunConfig
+from ..params import AXES, RunConfig
 
 APPLICATION_ID = "hover_twin"
 TIMELINE = "sim_time"
@@ -28,7 +28,6 @@ STAND = "world/stand"
 FRAME_BODY = "hover"
 DESIRED = "world/desired"
 EVENTS = "events"
-AXES = ("roll", "pitch", "yaw")
 ATTITUDE = {axis: f"attitude/{axis}" for axis in AXES}
 ATTITUDE_SERIES = ("actual", "desired", "measured")
 ERROR_ANGLE = "error/angle"

@@ -137,6 +137,7 @@ class RecordingSink:
         send_blueprint: bool = False,
         threaded: bool = False,
     ):
+        self.output_error = None  # set by open_recording: a callable giving the .rrd's WriteFailed, if any
         if plant is None:
             from ..simulate import cached_plant
 
@@ -174,6 +175,8 @@ class RecordingSink:
     # k0..k1-1, row k at raw[k - first_period]. Rows not yet due are copied into ``pending``.
 
     def __call__(self, chunk: SimResult, k0: int, k1: int) -> None:
+        if self.output_error is not None and self.output_error() is not None:
+            raise self.output_error()  # the .rrd cannot be written: the run stops (status "output error")
         self._take(chunk, k0, k1)
         due = self.buffered_to - self.sent >= self.batch_rows or time.perf_counter() - self.last_send >= self.latency_s
         if due:

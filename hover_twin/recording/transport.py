@@ -13,7 +13,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import urllib.parse
 import uuid
 from pathlib import Path
@@ -21,11 +20,12 @@ from typing import Iterator
 
 import rerun as rr
 
-from ..output import publish
+from ..files import Target, WriteFailed
 from ..params import RunConfig
 from ..result import SimResult
 from ..signals import interrupts_deferred
 from .layout import blueprint
+from .rrd_output import RrdOutput
 from .sink import DEFAULT_BATCH_S, DEFAULT_LATENCY_S, RecordingSink, new_recording, threaded_by_default
 
 DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -114,20 +114,20 @@ def open_recording(
 ) -> Iterator[RecordingSink]:
     """A recording stream with the requested sinks and the default blueprint; yields its sink.
 
-    ``rrd``: the recording goes to a temporary file beside ``rrd`` that is renamed onto it only after
-    the stream is closed (footer written): a crash never leaves a half file under the final name.
-    The block ending normally or by KeyboardInterrupt (what was sent is a valid recording) keeps
-    the file; any other exception removes it. Interrupts are held while the file is closed.
+    ``rrd``: a path (or :class:`~hover_twin.files.Target`) taken for what it is (:mod:`.rrd_output`):
+    a file is published only after the stream is closed (footer written), so a crash never leaves
+    a half file under the final name. The block ending normally or by KeyboardInterrupt (what was
+    sent is a valid recording) keeps it; any other exception drops it. A failed write raises
+    :class:`~hover_twin.files.WriteFailed` when the recording is closed. Interrupts are held
+    while it is closed (for a few seconds at most: :func:`hover_twin.signals.exit_deadline`).
     ``spawn``: start a viewer and stream to it. ``connect``: a gRPC proxy URL to stream to.
     ``plant``: the compiled model the run uses (default: the one ``simulate`` would build).
     ``threaded``: send from a worker thread (default: :func:`~.sink.threaded_by_default`).
     """
-    rrd = Path(rrd) if rrd is not None else None
-    tmp: Path | None = None
-    if rrd is not None:
-        fd, name = tempfile.mkstemp(prefix=f".{rrd.name}.", suffix=".part", dir=rrd.parent if str(rrd.parent) else ".")
-        os.close(fd)
-        tmp = Path(name)
+    target = rrd if isinstance(rrd, Target) else (Target(rrd, "--rrd") if rrd is not None else None)
+    if target is not None and target.stdout:
+        raise RecordingError("--rrd: a recording cannot go to standard output; give a path, a FIFO or a device")
+    output = RrdOutput(target) if target is not None else None
     rec = sink = None
     try:
         rec = new_recording(config, recording_id=recording_id)
@@ -136,12 +136,14 @@ def open_recording(
             urls.append(spawn_viewer(rec))
         if connect is not None:
             urls.append(grpc_url(connect))
-        sinks = [rr.FileSink(str(tmp))] if tmp is not None else []
+        sinks = [rr.FileSink(output.fifo)] if output is not None else []
         sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # no duplicate sinks
         rec.set_sinks(*sinks, default_blueprint=blueprint())
         if threaded is None:
             threaded = threaded_by_default()
         sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s, threaded=threaded)
+        if output is not None:
+            sink.output_error = lambda: output.error
         yield sink
     except BaseException as exc:
         keep = isinstance(exc, KeyboardInterrupt)
@@ -150,21 +152,21 @@ def open_recording(
                 sink.close(raise_error=False)  # what was handed over is sent first
             if rec is not None:
                 rec.disconnect()
-            if tmp is not None:
-                if keep and rrd is not None:
-                    publish(tmp, rrd)
+            if output is not None:
+                if rec is None:
+                    output.abandon()
                 else:
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(tmp)
+                    with contextlib.suppress(WriteFailed):
+                        output.close(keep=keep)
         raise
     else:
         with interrupts_deferred():
             sink.close()
             if urls:
                 _flush_quietly(rec, flush_timeout_s)
-            rec.disconnect()  # closes the file: footer written
-            if tmp is not None:
-                publish(tmp, rrd)
+            rec.disconnect()  # closes the FIFO: footer written
+            if output is not None:
+                output.close()  # published, or WriteFailed
 
 
 def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:

@@ -1,0 +1,109 @@
+"""An .rrd output that respects its path and reports its failures.
+
+Rerun's file sink writes wherever it is pointed and, on a failed write, only logs (the file is
+then silently truncated, or the sink hangs, holding the GIL, where no signal gets through). So
+Rerun writes into a private FIFO, which a thread of ours always drains at once (Rerun never
+blocks), and a second thread writes the bytes to the real output through
+:class:`hover_twin.files.Writer`: a regular file through a temporary name and a rename, a
+symlink's target, a FIFO, a device. A failed write (no space left, an I/O error) is caught there:
+the temporary file is dropped and :meth:`RrdOutput.close` raises the
+:class:`~hover_twin.files.WriteFailed` that names the flag, the path and the OS error. An output
+that does not take the bytes (a FIFO nobody reads) holds at most MAX_BACKLOG_BYTES in memory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import shutil
+import tempfile
+import threading
+
+from ..files import Target, WriteFailed, Writer
+
+CHUNK_BYTES = 1 << 16
+CLOSE_TIMEOUT_S = 8.0  # after Rerun closes the FIFO, the output has this long to take the rest
+MAX_BACKLOG_BYTES = 256 << 20
+
+
+class RrdOutput:
+    """Start with the target; hand ``fifo`` to ``rr.FileSink``; :meth:`close` after ``rec.disconnect()``."""
+
+    def __init__(self, target: Target):
+        self.target = target
+        self.folder = tempfile.mkdtemp(prefix="hover-twin-rrd-")
+        self.fifo = os.path.join(self.folder, "relay.rrd")
+        os.mkfifo(self.fifo, 0o600)
+        self.error: WriteFailed | None = None
+        self.bytes = 0
+        self._writer: Writer | None = None
+        self._chunks: queue.Queue = queue.Queue()
+        self._backlog = 0
+        self._drain = threading.Thread(target=self._read, name="hover-twin rrd drain", daemon=True)
+        self._write = threading.Thread(target=self._relay, name="hover-twin rrd writer", daemon=True)
+        self._drain.start()
+        self._write.start()
+
+    def _read(self) -> None:
+        with open(self.fifo, "rb", buffering=0) as source:  # returns once Rerun opens the FIFO
+            while True:
+                data = source.read(CHUNK_BYTES)
+                if not data:
+                    break
+                if self.error is None:
+                    self._backlog += len(data)
+                    if self._backlog > MAX_BACKLOG_BYTES:
+                        self.error = self.target.failed(BlockingIOError(f"the output takes no data ({MAX_BACKLOG_BYTES >> 20} MB waiting)"))
+                    else:
+                        self._chunks.put(data)
+        self._chunks.put(None)
+
+    def _relay(self) -> None:
+        try:
+            self._writer = Writer(self.target, binary=True)  # may wait for a FIFO's reader
+        except WriteFailed as exc:
+            self.error = exc
+        while True:
+            data = self._chunks.get()
+            if data is None:
+                return
+            self._backlog -= len(data)
+            if self.error is None:
+                try:
+                    self._writer.write(data)
+                    self.bytes += len(data)
+                except (WriteFailed, BrokenPipeError) as exc:
+                    self.error = exc if isinstance(exc, WriteFailed) else self.target.failed(exc)
+                    self._writer.abort()
+
+    def close(self, keep: bool = True) -> None:
+        """Wait for the relay (Rerun has closed the FIFO); publish the file, or drop it (``keep=False``
+        or a failed write). Raises WriteFailed for a write that failed."""
+        self._drain.join(CLOSE_TIMEOUT_S)
+        self._write.join(CLOSE_TIMEOUT_S)
+        stuck = self._drain.is_alive() or self._write.is_alive()
+        try:
+            if self._writer is not None:
+                if stuck or self.error is not None or not keep:
+                    self._writer.abort()
+                else:
+                    self._writer.commit()
+        except WriteFailed as exc:
+            self.error = exc
+        finally:
+            if not stuck:
+                shutil.rmtree(self.folder, ignore_errors=True)
+        if stuck and self.error is None:
+            self.error = self.target.failed(TimeoutError("the recording did not finish writing"))
+        if self.error is not None:
+            raise self.error
+
+    def abandon(self) -> None:
+        """Drop everything (the run failed before any recording was made)."""
+        with contextlib.suppress(OSError):
+            # a reader still waiting for the FIFO to be opened: open and close it once to release it
+            fd = os.open(self.fifo, os.O_WRONLY | os.O_NONBLOCK)
+            os.close(fd)
+        with contextlib.suppress(WriteFailed):
+            self.close(keep=False)
