@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import stat
 import sys
 import tempfile
@@ -37,7 +38,10 @@ class WriteFailed(OSError):
     """A write failed while the work went on (exit code 3): flag, path and the OS error in one line."""
 
     def __init__(self, flag: str, path: str | Path, error: BaseException):
-        reason = getattr(error, "strerror", None) or str(error) or type(error).__name__
+        reason = getattr(error, "strerror", None) or (str(error).splitlines()[0] if str(error) else type(error).__name__)
+        found = re.search(r"errno (\d+)", reason, flags=re.IGNORECASE)
+        if found:  # libraries (pyarrow) wrap the OS error in their own text: "... [errno 28] ..."
+            reason = os.strerror(int(found.group(1)))
         super().__init__(f"{flag} {path}: {reason}")
         self.flag, self.path, self.error = flag, str(path), error
 

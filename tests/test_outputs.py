@@ -188,3 +188,39 @@ def test_sigterm_while_the_rrd_sink_is_blocked_ends_within_5_s(tmp_path):
     assert time.monotonic() - start < 5.0
     assert code == 130, err
     assert [p.name for p in tmp_path.iterdir()] == ["stuck.rrd"]  # no temporary CSV left behind
+
+
+def test_a_full_disk_during_a_sweep_keeps_the_last_good_part_and_resume_continues(tmp_path):
+    out = tmp_path / "grid.csv"
+    args = ("sweep", "--ics", "grid", "--angles", "5,10,15", "--scenario", "pitch", "--duration", "1",
+            "--batch-size", "5", "--workers", "1", "--out", str(out))  # fmt: skip
+    code, stdout, err = finish(hover(*args, limit_bytes=4_000))
+    assert code == 3, err
+    part = tmp_path / "grid.csv.part"
+    assert f"hover-twin: error: --out {part}: File too large" in err.splitlines()
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["grid.csv.part"]
+    kept = part.read_text().splitlines()
+    assert 1 < len(kept) < 28 and (len(kept) - 1) % 5 == 0  # whole batches of rows only
+    code, stdout, err = finish(hover(*args, "--resume"))
+    assert code == 0, err
+    assert f"({len(kept) - 1} from the earlier output)" in stdout
+    lines = out.read_text().splitlines()
+    assert len(lines) == 28 and lines[1 : len(kept)] == kept[1:]
+
+
+def test_sweep_rows_to_stdout_and_to_a_fifo(tmp_path):
+    code, out, err = finish(hover("sweep", "--angles", "5,10", "--scenario", "pitch", "--duration", "1", "--out", "-"))
+    assert code == 0, err
+    rows = out.splitlines()
+    assert rows[0].startswith('"run","scenario","controller"') and len(rows) == 3
+    assert "sweep: 2 of 2 runs" in err and "sweep:" not in out
+    fifo = tmp_path / "rows"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    code, _, err = finish(hover("sweep", "--angles", "5,10", "--scenario", "pitch", "--duration", "1", "--out", str(fifo)))
+    reader.join(timeout=30)
+    assert code == 0, err
+    assert len(got[0].splitlines()) == 3 and stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert [p.name for p in tmp_path.iterdir()] == ["rows"]

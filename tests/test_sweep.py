@@ -354,7 +354,6 @@ def test_full_grid_worst_case():
 
 
 def test_reproduce_paper_script_writes_report_and_figures(tmp_path):
-    pytest.importorskip("matplotlib")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     proc = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "reproduce_paper.py"), "--out", str(tmp_path), "--no-grid", "--no-gains"],

@@ -1,8 +1,11 @@
 """``hover-twin sweep``: a family of closed-loop runs, one output row per run.
 
 Exit codes as for ``run``: 0 done (runs that diverged or faulted are rows of the output, not an
-error of the command), 2 bad input (one line on stderr), 130 interrupted (SIGINT/SIGTERM: every
-finished run is kept in ``PATH.part``; ``--resume`` continues).
+error of the command), 2 bad input (one line on stderr; with ``--scheduler`` also a scheduler that
+cannot be reached, one without workers, or a worker with other versions), 3 the Dask cluster lost
+mid-sweep (``hover-twin: scheduler lost: ...`` or ``workers lost: ...``; every finished run is kept
+in ``PATH.part``), 130 interrupted (SIGINT/SIGTERM: every finished run is kept in ``PATH.part``;
+``--resume`` continues, with or without ``--scheduler``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 from ..params import CONTROLLERS, SCENARIOS
 from ..signals import terminate_as_interrupt
-from .common import EXIT_INTERRUPTED, EXIT_OK, add_config, positive_float, whole_number
+from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
 
 
 def register(subparsers) -> None:
@@ -27,10 +30,16 @@ def register(subparsers) -> None:
     sw.add_argument("--vary", action="append", metavar="KEY=VALUES", help="repeatable: any config key as an axis, e.g. faults.sensor_delay_periods=0,2,5 or 'disturbance.torque_body=[[0,0,0],[0.1,0,0]]'")
     sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
     sw.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run, s")
-    sw.add_argument("--out", type=Path, metavar="PATH", help="output table, .parquet or .csv")
+    sw.add_argument("--out", metavar="PATH", help="output table, .parquet or .csv (a pipe, a device or - take CSV)")
     sw.add_argument("--resume", action="store_true", help="continue PATH.part (or PATH) without redoing its runs")
-    sw.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="threads of the compiled batched core (default 0: one per core)")
+    sw.add_argument("--workers", type=whole_number(0), default=0, metavar="N", help="threads of the compiled batched core (default 0: one per core; with --scheduler each worker's --nthreads)")
     sw.add_argument("--batch-size", type=whole_number(1), default=128, metavar="N", help="runs advanced together per batch (default 128)")
+    sw.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run the batches on this Dask cluster (dask scheduler; dask worker tcp://HOST:PORT --nthreads N), "
+        "each worker in its own --nthreads; needs pip install 'hover-twin[distributed]'",
+    )
     sw.set_defaults(func=cmd_sweep)
 
 
@@ -60,33 +69,51 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from ..output import OutputError
 
         raise OutputError("--resume: needs --out PATH")
+    if args.scheduler is not None:
+        from ..sweep.dask_runner import quiet_logs
+
+        quiet_logs()  # distributed's own log lines (reconnecting, closing) would bury the one-line messages below
     with terminate_as_interrupt():
-        outcome = run_sweep(
-            config,
-            settings,
-            ics=args.ics,
-            angles=angles,
-            scenarios=scenarios,
-            controllers=tuple(dict.fromkeys(args.controller)) if args.controller else None,
-            vary=vary,
-            out=args.out,
-            resume=args.resume,
-            workers=args.workers,
-            max_batch=args.batch_size,
-            progress=sys.stderr.isatty(),
-        )
+        try:
+            outcome = run_sweep(
+                config,
+                settings,
+                ics=args.ics,
+                angles=angles,
+                scenarios=scenarios,
+                controllers=tuple(dict.fromkeys(args.controller)) if args.controller else None,
+                vary=vary,
+                out=args.out,
+                resume=args.resume,
+                workers=args.workers,
+                max_batch=args.batch_size,
+                progress=sys.stderr.isatty(),
+                scheduler=args.scheduler,
+            )
+        except Exception as exc:
+            if args.scheduler is not None:
+                from ..sweep.dask_runner import ClusterRefused
+
+                if isinstance(exc, ClusterRefused):  # unreachable, no worker, other versions: one line, exit 2
+                    raise UsageError(str(exc)) from None
+            raise
     head = f"sweep: {len(outcome.rows)} of {outcome.planned} runs"
     if outcome.resumed:
         head += f" ({outcome.resumed} from the earlier output)"
     head += f", {outcome.wall_s:.1f} s"
-    print(head)
-    print(summarize(outcome.rows))
+    text = sys.stderr if args.out == "-" else sys.stdout  # the rows have standard output
+    print(head, file=text)
+    print(summarize(outcome.rows), file=text)
+    if outcome.output_error:
+        print(f"hover-twin: error: {outcome.output_error}", file=sys.stderr)
+        return EXIT_FAULT
     if outcome.interrupted:
-        where = f"; {len(outcome.rows)} finished runs kept in {part_path(args.out)} (continue with --resume)" if args.out else ""
-        print(f"hover-twin: interrupted{where}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        from ..files import Target
+
+        kept = args.out is not None and not Target(args.out, "--out").streamed
+        where = f"; {len(outcome.rows)} finished runs kept in {part_path(args.out)} (continue with --resume)" if kept else ""
+        print(f"hover-twin: {outcome.lost or 'interrupted'}{where}", file=sys.stderr)
+        return EXIT_FAULT if outcome.lost else EXIT_INTERRUPTED
     if args.out is not None:
-        print(f"wrote {args.out}")
+        print(f"wrote {args.out}", file=text)
     return EXIT_OK
-
-

@@ -30,6 +30,10 @@ metrics of ``hover-twin run`` (:mod:`hover_twin.metrics`) plus status and messag
 (any status but completed), ``saturated`` (a motor reached V_max), ``tail_max_error_deg`` (max error
 angle over the last quarter of the run) and ``converged`` (completed and that below 5 deg).
 
+On a Dask cluster (``scheduler=``, ``hover-twin sweep --scheduler tcp://HOST:PORT``) the same units
+run on the workers (:mod:`.dask_runner`) and their rows come back through the same path: the same
+rows, bit for bit, the same ``PATH.part`` and ``--resume``.
+
 Output: ``.parquet`` or ``.csv``, one row per run, rewritten atomically to
 ``PATH.part`` after every finished batch and renamed onto ``PATH`` at the end. An interrupted sweep
 leaves ``PATH.part`` with every finished run; ``--resume`` reads ``PATH.part`` (or a finished
@@ -48,7 +52,8 @@ from ..params import RunConfig
 from . import runner
 from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_batch
 from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
-from .rows import COLUMN_NAMES, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
+from ..files import WriteFailed
+from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
 from .vary import Axis, parse_vary
@@ -62,6 +67,8 @@ class SweepOutcome:
     interrupted: bool = False
     wall_s: float = 0.0
     out: Path | None = None
+    lost: str = ""  # a Dask sweep cut short: "scheduler lost: ..." or "workers lost: ..."
+    output_error: str = ""  # an output could not be written (the sweep stopped; the last good .part stands)
 
 
 def run_sweep(
@@ -73,17 +80,27 @@ def run_sweep(
     scenarios: Sequence[str] = PAPER_SCENARIOS,
     controllers: Sequence[str] | None = None,
     vary: Sequence[Axis] = (),
-    out: Path | None = None,
+    out: Path | str | None = None,
     resume: bool = False,
     workers: int = 0,
     max_batch: int = 128,
     progress: bool = False,
+    scheduler: str | None = None,
 ) -> SweepOutcome:
     """Plan, resume, run and write a sweep.
 
     A KeyboardInterrupt (SIGINT, or SIGTERM turned into one by the caller) stops it: the outcome
     says ``interrupted`` and ``PATH.part`` holds every finished run. Writes hold signals until the
-    file is complete, so an interrupt never costs a finished row.
+    file is complete, so an interrupt never costs a finished row. A write that fails stops it too,
+    with ``output_error`` set and the last good ``PATH.part`` left for ``--resume``.
+
+    ``out`` may be a FIFO, a character device or ``-`` (standard output): then the rows are CSV,
+    written as batches finish (each batch's rows sorted by run), with no ``.part`` and no resume.
+
+    ``scheduler`` (``tcp://HOST:PORT``): the units run on that Dask cluster (:mod:`.dask_runner`),
+    each worker in its own ``--nthreads`` (``workers`` is not used); the rows are the same. A
+    cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
+    written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
     """
     from ..output import OutputError, check_writable
     from ..signals import interrupts_deferred
@@ -91,10 +108,18 @@ def run_sweep(
     vary = tuple(vary)
     specs = plan(base, settings, ics=ics, angles=angles, scenarios=scenarios, controllers=controllers, vary=vary)
     hash_ = specs[0].plan_hash if specs else ""
-    fmt = output_format(out) if out is not None else None
     done: list[dict] = []
-    if out is not None:
-        check_writable(out, "--out")
+    target = check_writable(out, "--out") if out is not None else None
+    stream = None
+    streamed = target is not None and target.streamed
+    fmt = ("csv" if streamed else output_format(out)) if out is not None else None
+    if streamed:
+        if str(out).lower().endswith(".parquet"):
+            raise OutputError(f"--out: {out} is a pipe or a device: it takes CSV rows, not Parquet")
+        if resume:
+            raise OutputError(f"--resume: {out} is a pipe or a device; resume needs a file")
+        fmt = "csv"
+    elif out is not None:
         part = part_path(out)
         if resume:
             source = part if part.exists() else (out if out.exists() else None)
@@ -112,10 +137,20 @@ def run_sweep(
     rows = list(done)
 
     def on_rows(unit_rows: list[dict]) -> None:
+        nonlocal stream
         rows.extend(unit_rows)
-        if out is not None:
-            with interrupts_deferred():
+        with interrupts_deferred():
+            if stream is not None:
+                stream.write(csv_bytes(unit_rows, vary, header=False))
+                stream.flush()
+            elif out is not None:
                 write_rows(rows, part_path(out), fmt, vary)
+
+    if target is not None and target.streamed:
+        from ..files import Writer
+
+        stream = Writer(target, binary=True)
+        stream.write(csv_bytes([], vary, header=True))
 
     if todo:
         max_batch = min(max_batch, runs_per_batch(todo[0].config))
@@ -123,23 +158,53 @@ def run_sweep(
     bar = Progress(total_periods, len(todo), progress)
     start = time.perf_counter()
     interrupted = False
+    lost = output_error = ""
+    cluster = None
     try:
         if todo:
             # a model problem is bad input: report it before any run starts
             from ..simulate import cached_plant
 
             cached_plant(todo[0].config.plant, todo[0].config.rates)
-            execute(todo, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
+            if scheduler is not None:
+                from .dask_runner import WorkersLost, connect
+
+                cluster = connect(scheduler)  # ClusterRefused: nothing run, nothing written
+                try:
+                    cluster.execute(todo, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
+                except WorkersLost as exc:  # and SchedulerLost: keep what came back
+                    interrupted, lost = True, f"{exc.status}: {exc}"
+            else:
+                execute(todo, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
     except KeyboardInterrupt:
         interrupted = True
+    except WriteFailed as exc:  # the rows of that batch are not in the file: the sweep stops here
+        output_error = str(exc)
     finally:
         bar.close()
+        if cluster is not None:
+            cluster.close()
     wall = time.perf_counter() - start
-    if out is not None:
-        part = part_path(out)
+    if stream is not None:
         with interrupts_deferred():
-            if rows or not interrupted:
-                write_rows(rows, part, fmt, vary)
-            if not interrupted:
-                os.replace(part, out)
-    return SweepOutcome(rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall, out=out)
+            if output_error:
+                stream.abort()
+            else:
+                try:
+                    stream.commit()
+                except WriteFailed as exc:
+                    output_error = str(exc)
+    elif out is not None and not output_error:
+        part = part_path(out)
+        try:
+            with interrupts_deferred():
+                if rows or not interrupted:
+                    write_rows(rows, part, fmt, vary)
+                if not interrupted:
+                    os.replace(part, target.final)  # onto a symlink's target: the link stays
+        except WriteFailed as exc:
+            output_error = str(exc)
+    return SweepOutcome(
+        rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall,
+        out=out, lost=lost, output_error=output_error,
+    )  # fmt: skip

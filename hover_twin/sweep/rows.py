@@ -96,8 +96,10 @@ def result_row(spec: RunSpec, result: SimResult, vary: tuple[Axis, ...] = ()) ->
     return {name: value(spec, result, m) for name, _, value in all_columns(vary)}
 
 
-def output_format(path: Path) -> str:
-    """"parquet" or "csv", from the name (a PATH.part has the format of PATH)."""
+def output_format(path: Path | str) -> str:
+    """"parquet" or "csv", from the name (a PATH.part has the format of PATH; ``-`` is CSV)."""
+    if str(path) == "-":
+        return "csv"
     path = Path(path)
     if path.suffix == ".part":
         path = path.with_suffix("")
@@ -112,12 +114,26 @@ def part_path(path: Path) -> Path:
     return path.with_name(path.name + ".part")
 
 
-def write_rows(rows: list[dict], path: Path, fmt: str, vary: tuple[Axis, ...] = ()) -> None:
-    """All rows, sorted by run, to ``path`` atomically (temporary name, then rename)."""
+def csv_bytes(rows: list[dict], vary: tuple[Axis, ...] = (), header: bool = True) -> bytes:
+    """Rows sorted by run as CSV text, the way :func:`write_rows` writes them."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["run"]), schema=arrow_schema(vary))
+    buffer = io.BytesIO()
+    pcsv.write_csv(table, buffer, write_options=pcsv.WriteOptions(include_header=header))
+    return buffer.getvalue()
+
+
+def write_rows(rows: list[dict], path: Path, fmt: str, vary: tuple[Axis, ...] = (), flag: str = "--out") -> None:
+    """All rows, sorted by run, to ``path`` atomically (temporary name, then rename); a failed
+    write raises :class:`~hover_twin.files.WriteFailed` and leaves what was at the path."""
     import pyarrow as pa
 
     table = pa.Table.from_pylist(sorted(rows, key=lambda r: r["run"]), schema=arrow_schema(vary))
-    with atomic_path(path) as tmp:
+    with atomic_path(path, flag) as tmp:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
