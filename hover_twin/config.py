@@ -45,7 +45,7 @@ TABLES: dict[str, type] = {
     "disturbance": DisturbanceParams,
     "faults": FaultParams,
 }
-EXTRA_TABLES = ("sweep",)  # read by other commands; accepted here so one file serves all
+EXTRA_TABLES = ("sweep", "env")  # read by other commands ([env]: hover_twin.env); accepted here so one file serves all
 CUSTOM_ONLY = ("track_axis", "step_deg")
 
 

@@ -252,7 +252,13 @@ def main(argv=None) -> int:
         for c in CONTROLLERS:
             bp = breaking_point(table, c, values)
             report.append(f"\n{c}: breaks at {key} = {bp if bp is not None else 'none of the values tried'}.")
-        headline.append((title[4:], *(str(breaking_point(table, c, values)) if breaking_point(table, c, values) is not None else "holds" for c in CONTROLLERS)))
+        last = values[-1][0] if isinstance(values[-1], tuple) else values[-1]
+        cells = []
+        for c in CONTROLLERS:
+            bp = breaking_point(table, c, values)
+            bp = bp[0] if isinstance(bp, tuple) else bp
+            cells.append(f"breaks at {bp:g} {unit}".rstrip() if bp is not None else f"holds to {last:g} {unit}".rstrip())
+        headline.append((title[4:], *cells))
         xs = [v[0] if isinstance(v, tuple) else v for v in values]
         keyed = {(c, x): table[(c, v)] for c in CONTROLLERS for v, x in zip(values, xs)}
         name = f"robustness_{tag}_{key.split('.')[-1]}.png"

@@ -1,0 +1,352 @@
+"""Environments stepped one control period at a time, alone or many in threads: the compiled side of
+:mod:`hover_twin.env`.
+
+An environment is a run whose controller is :class:`~hover_twin.controllers.external.ExternalCommand`:
+:func:`env_period` writes the agent's action into that controller's state and calls
+:func:`hover_twin.core.loop.run_periods` for exactly one period, so the action goes through the
+run's own sensor, actuator shim, V_max limit and saturation flags, fault checks, row layout and
+physics substeps; there is no second copy of the loop. Around that one call:
+
+- :func:`observe`: what the controller of the next period will see, before the agent chooses its
+  action: the sample that ``run_periods``'s own :func:`~hover_twin.core.loop.sense` takes at the
+  start of that period. ``sense`` is called here on the run state and the two places it writes
+  (the last encoder sample and its slot of the delay line) are put back, so the next period's
+  ``run_periods`` takes the same sample from the same state: the observation is the measured
+  quaternion that period's controller gets, bit for bit, quantised, noisy, delayed and dropped
+  out as configured. Also the desired quaternion and its rate, the true attitude and omega_B and
+  the error angle at that time.
+- the check of the state after the period (:func:`~hover_twin.core.loop.check_state`, which the
+  run makes at the start of the next period it runs): divergence ends the episode at the step
+  that caused it, with the fault code (so the status and message) the run gives.
+- the reward.
+
+:func:`env_periods` advances every active environment by one period in ``prange`` threads, each on
+its own MjData with its own period counter (after autoresets the environments of a vector are at
+different periods). Inside these calls a MuJoCo warning is only counted, as under
+:func:`~hover_twin.core.mujoco_c.quiet_warnings`; the handler slot is switched in compiled code
+(columns P_WARN_SLOT, P_QUIET of the pointers), which saves a context manager per step.
+
+Arrays, one row (or block) per environment i, all float64 ones packed into one buffer ``fw`` and
+the counters with the layout into one int64 array ``iw`` (:class:`Workspace`, :func:`unpack`), so
+that a call from Python passes four arrays, not twenty (the dispatcher costs about 0.1 us per
+array argument, a step's whole Python budget a few us):
+
+- ``counters``: K the next period to run, BASE the period of row 0 of the input buffers, N the
+  episode's periods, DONE set once the episode has ended (a step then returns ENDED).
+- input buffers of the C + 1 periods BASE .. BASE + C (the period an action is applied in and the
+  next one, whose observation the step returns): ``q_des``, ``q_rate`` (d q_des / dt), ``noise``
+  (C + 1, 4), ``gusts`` ((C + 1) substeps or 0, 3), ``dropout`` (C + 1 or 0). A step whose next
+  period is BASE + C returns REFILL: the caller moves row C to row 0 and draws the next C periods.
+- ``rows`` (R, columns): the run's row of period k goes to row (k - BASE) mod R (R = C keeps the
+  rows of a chunk for a recording, R = 1 only the last).
+- ``out`` (N_OUT): the observation (O_OBS, N_OBS values), then for ``info`` the true quat_wxyz and
+  omega_B, the error angle (deg), the applied voltages and saturation mask of the period just run,
+  the time of the observation; the reward of the step.
+- ``weights``: W_ERROR (per rad^2), W_EFFORT (per V^2), W_TERMINATION (per period left).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+from numba import carray, njit, prange
+
+from ..controllers.base import OUTPUT_VIRTUAL
+from ..quat import error
+from ..result import COL_SAT_MASK, COL_VOLTAGE
+from . import mujoco_c
+from .loop import (
+    N_FAULT,
+    N_POINTERS,
+    N_SIZES,
+    OK,
+    P_QPOS,
+    P_QVEL,
+    R_DELAY,
+    R_DT,
+    R_NORM_TOL,
+    R_OMEGA_MAX_SQ,
+    R_SUBSTEPS,
+    S_RING,
+    S_SAMPLE,
+    Z_NQ,
+    Z_NV,
+    _as_pointer,
+    check_state,
+    run_periods,
+    sense,
+)
+
+# counters
+K, BASE, N, DONE, N_COUNTERS = 0, 1, 2, 3, 4
+# out: observation [q_meas (4), q_des (4), dq_des/dt (4)], then info and reward
+O_OBS, O_MEAS, O_DES, O_RATE, N_OBS = 0, 0, 4, 8, 12
+O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD, N_OUT = 12, 16, 19, 20, 24, 25, 26, 27
+# weights
+W_ERROR, W_EFFORT, W_TERMINATION, N_WEIGHTS = 0, 1, 2, 3
+# step outcomes
+ENDED, BAD_ACTION, RUNNING, TERMINATED, TRUNCATED, REFILL = -2, -1, 0, 1, 2, 3
+# pointers: binding.pointers' columns, then MuJoCo's warning handler slot and the quiet handler
+P_WARN_SLOT, P_QUIET, N_ENV_POINTERS = N_POINTERS, N_POINTERS + 1, N_POINTERS + 2
+
+V0 = COL_VOLTAGE.start
+DEG_PER_RAD = 180.0 / math.pi
+
+# -- the packed workspace ------------------------------------------------------------------------
+
+REGIONS = (
+    "ctl_params",
+    "cmds",
+    "run_params",
+    "run_states",
+    "faults",
+    "q_des",
+    "q_rate",
+    "noise",
+    "gusts",
+    "dropout",
+    "rows",
+    "out",
+    "weights",
+)
+R_CTL, R_CMDS, R_RP, R_RS, R_FAULTS, R_QDES, R_QRATE, R_NOISE, R_GUSTS, R_DROPOUT, R_ROWS, R_OUT, R_WEIGHTS = range(len(REGIONS))
+# iw: the header (kind, output, sizes, binding.sizes, the offset of each region in fw), then the counters
+H_KIND, H_OUTPUT, H_NUM, H_CHUNK, H_ROWS, H_COLS, H_GUSTS, H_DROPOUT, H_STATE, H_PARAMS, H_CTL = range(11)
+H_SIZES = 11
+H_OFFSETS = H_SIZES + N_SIZES
+HEADER = H_OFFSETS + len(REGIONS)
+
+
+def env_pointers(plant, data) -> np.ndarray:
+    """:func:`hover_twin.core.binding.pointers` of one environment's MjData, then the warning slot and the quiet handler."""
+    from .binding import pointers
+
+    slot = ctypes.c_void_p.in_dll(mujoco_c._lib, "mju_user_warning")
+    extra = np.array([ctypes.addressof(slot), mujoco_c._ignore_warning.address], dtype=np.uintp)
+    return np.concatenate([pointers(plant, data), extra])
+
+
+def region_shapes(num, chunk, substeps, gusty, dropouts, state_width, columns, rows_kept, n_params, n_ctl) -> dict[str, tuple]:
+    c1 = chunk + 1
+    return {
+        "ctl_params": (n_ctl,),
+        "cmds": (num, 4),
+        "run_params": (num, n_params),
+        "run_states": (num, state_width),
+        "faults": (num, N_FAULT),
+        "q_des": (num, c1, 4),
+        "q_rate": (num, c1, 4),
+        "noise": (num, c1, 4),
+        "gusts": (num, c1 * substeps if gusty else 0, 3),
+        "dropout": (num, c1 if dropouts else 0),
+        "rows": (num, rows_kept, columns),
+        "out": (num, N_OUT),
+        "weights": (N_WEIGHTS,),
+    }
+
+
+class Workspace:
+    """``fw`` and ``iw`` for the region shapes of :func:`region_shapes`; ``views[name]``: numpy views of the regions."""
+
+    def __init__(self, kind: int, output: int, shapes: dict[str, tuple], sizes: np.ndarray):
+        counts = [int(np.prod(shapes[name])) for name in REGIONS]
+        offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        num = shapes["cmds"][0]
+        self.fw = np.zeros(int(sum(counts)))
+        self.iw = iw = np.zeros(HEADER + num * N_COUNTERS, dtype=np.int64)
+        iw[H_KIND], iw[H_OUTPUT], iw[H_NUM], iw[H_CHUNK] = kind, output, num, shapes["q_des"][1] - 1
+        iw[H_ROWS], iw[H_COLS] = shapes["rows"][1:]
+        iw[H_GUSTS], iw[H_DROPOUT] = shapes["gusts"][1], shapes["dropout"][1]
+        iw[H_STATE], iw[H_PARAMS], iw[H_CTL] = shapes["run_states"][1], shapes["run_params"][1], shapes["ctl_params"][0]
+        iw[H_SIZES:H_OFFSETS] = sizes
+        iw[H_OFFSETS:HEADER] = offsets
+        self.views = {name: self.fw[o : o + c].reshape(shapes[name]) for name, o, c in zip(REGIONS, offsets, counts)}
+        self.counters = iw[HEADER:].reshape(num, N_COUNTERS)
+
+
+@njit(cache=True)
+def _region(base, offset, shape):
+    """A float64 view of fw's region at ``offset`` (carray over its memory: cheaper than reshape)."""
+    return carray(_as_pointer(base + 8 * offset), shape, np.float64)
+
+
+@njit(cache=True)
+def unpack(fw, iw):
+    """The regions of ``fw``, binding.sizes and the counters as arrays (views over their memory, no copies;
+    valid while fw and iw live)."""
+    num, c1 = iw[H_NUM], iw[H_CHUNK] + 1
+    o = iw[H_OFFSETS:HEADER]
+    base = fw.ctypes.data
+    ctl = _region(base, o[R_CTL], (iw[H_CTL],))
+    cmds = _region(base, o[R_CMDS], (num, 4))
+    rp = _region(base, o[R_RP], (num, iw[H_PARAMS]))
+    rs = _region(base, o[R_RS], (num, iw[H_STATE]))
+    faults = _region(base, o[R_FAULTS], (num, N_FAULT))
+    q_des = _region(base, o[R_QDES], (num, c1, 4))
+    q_rate = _region(base, o[R_QRATE], (num, c1, 4))
+    noise = _region(base, o[R_NOISE], (num, c1, 4))
+    gusts = _region(base, o[R_GUSTS], (num, iw[H_GUSTS], 3))
+    dropout = _region(base, o[R_DROPOUT], (num, iw[H_DROPOUT]))
+    rows = _region(base, o[R_ROWS], (num, iw[H_ROWS], iw[H_COLS]))
+    out = _region(base, o[R_OUT], (num, N_OUT))
+    weights = _region(base, o[R_WEIGHTS], (N_WEIGHTS,))
+    sizes = iw[H_SIZES:H_OFFSETS]
+    counters = carray(_as_pointer(iw.ctypes.data + 8 * HEADER), (num, N_COUNTERS), np.int64)
+    return ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters
+
+
+@njit(cache=True)
+def _swap_handler(pointers, handler):
+    """Put ``handler`` into MuJoCo's warning slot; returns what was there."""
+    slot = carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)
+    previous = slot[0]
+    slot[0] = handler
+    return previous
+
+
+# -- one environment, one period -----------------------------------------------------------------
+
+
+@njit(cache=True)
+def error_angle(q, q_des):
+    """Rotation angle (rad) of e = q_des^-1 (x) q: 2 atan2(|e_v|, |e_s|), accurate near 0."""
+    es, e1, e2, e3 = error(q, q_des)
+    return 2.0 * math.atan2(math.sqrt(e1 * e1 + e2 * e2 + e3 * e3), abs(es))
+
+
+@njit(cache=True)
+def observe(i, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dropout, counters, out):
+    """The observation of period K of environment i and the true state at its start into out[i]; returns the error angle (rad)."""
+    ptr = pointers[i]
+    qpos = carray(_as_pointer(ptr[P_QPOS]), (sizes[Z_NQ],), np.float64)
+    qvel = carray(_as_pointer(ptr[P_QVEL]), (sizes[Z_NV],), np.float64)
+    rp, rs, o = run_params[i], run_states[i], out[i]
+    k = counters[i, K]
+    j = k - counters[i, BASE]
+    own = S_RING + 4 * (k % (int(rp[R_DELAY]) + 1))  # the slot of the delay line sense writes
+    s0, s1, s2, s3 = rs[S_SAMPLE], rs[S_SAMPLE + 1], rs[S_SAMPLE + 2], rs[S_SAMPLE + 3]
+    r0, r1, r2, r3 = rs[own], rs[own + 1], rs[own + 2], rs[own + 3]
+    _, slot = sense(k, qpos, noise[i, j], dropout[i, j : j + 1], rp, rs)
+    at = S_RING + 4 * slot
+    for c in range(4):
+        o[O_MEAS + c] = rs[at + c]
+    rs[S_SAMPLE], rs[S_SAMPLE + 1], rs[S_SAMPLE + 2], rs[S_SAMPLE + 3] = s0, s1, s2, s3
+    rs[own], rs[own + 1], rs[own + 2], rs[own + 3] = r0, r1, r2, r3
+    qd = q_des[i, j]
+    for c in range(4):
+        o[O_DES + c] = qd[c]
+        o[O_RATE + c] = q_rate[i, j, c]
+        o[O_QUAT + c] = qpos[c]
+    for c in range(3):
+        o[O_OMEGA + c] = qvel[c]
+    theta = error_angle(qpos, qd)
+    o[O_ERROR] = theta * DEG_PER_RAD
+    o[O_TIME] = k * rp[R_DT]
+    return theta
+
+
+@njit(cache=True)
+def env_period(
+    i, kind, output, ctl_params, cmds, pointers, sizes, run_params, run_states, faults, q_des, q_rate, noise, gusts, dropout,
+    rows, counters, out, weights, action,
+):  # fmt: skip
+    """One period of environment i with ``action`` as the command; returns RUNNING, REFILL, TERMINATED,
+    TRUNCATED, or, without running anything, BAD_ACTION (not ``width`` values) or ENDED (no episode)."""
+    width = 3 if output == OUTPUT_VIRTUAL else 4
+    if action.ndim != 1 or action.shape[0] != width:
+        return BAD_ACTION
+    if counters[i, DONE] != 0 or counters[i, K] >= counters[i, N]:
+        return ENDED
+    cmd = cmds[i]
+    for c in range(width):
+        cmd[c] = action[c]
+    rp, rs, fault, o = run_params[i], run_states[i], faults[i], out[i]
+    k, base, n = counters[i, K], counters[i, BASE], counters[i, N]
+    j = k - base
+    r = j % rows.shape[1]
+    substeps = int(rp[R_SUBSTEPS])
+    g = gusts[i]
+    gust = g[j * substeps : (j + 1) * substeps] if g.shape[0] > 0 else g
+    m = run_periods(
+        kind, output, ctl_params, cmd, pointers[i], sizes, rp, rs, k, q_des[i, j : j + 1], noise[i, j : j + 1], gust,
+        dropout[i, j : j + 1], rows[i, r : r + 1], fault,
+    )  # fmt: skip
+    w_error, w_effort, w_termination = weights[W_ERROR], weights[W_EFFORT], weights[W_TERMINATION]
+    if m == 0:  # the command was refused (non-finite or absurd): the period did not run, the state is that of period k
+        for c in range(4):
+            o[O_VOLTAGE + c] = 0.0
+        o[O_SAT] = 0.0
+        theta = o[O_ERROR] / DEG_PER_RAD
+        o[O_REWARD] = -w_error * theta * theta - w_termination * (n - k)
+        counters[i, DONE] = 1
+        return TERMINATED
+    k1 = k + 1
+    counters[i, K] = k1
+    row = rows[i, r]
+    effort = 0.0
+    for c in range(4):
+        v = row[V0 + c]
+        o[O_VOLTAGE + c] = v
+        effort += v * v
+    o[O_SAT] = row[COL_SAT_MASK]
+    code = RUNNING
+    if fault[0] != OK:  # a MuJoCo warning inside the period
+        code = TERMINATED
+    elif k1 >= n:  # the run checks the state only at the start of a period it runs
+        code = TRUNCATED
+    else:
+        ptr = pointers[i]
+        qpos = carray(_as_pointer(ptr[P_QPOS]), (sizes[Z_NQ],), np.float64)
+        qvel = carray(_as_pointer(ptr[P_QVEL]), (sizes[Z_NV],), np.float64)
+        if not check_state(qpos, qvel, rp[R_OMEGA_MAX_SQ], rp[R_NORM_TOL], fault):
+            code = TERMINATED
+    theta = observe(i, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dropout, counters, out)
+    reward = -w_error * theta * theta - w_effort * effort
+    if code == TERMINATED:
+        reward -= w_termination * (n - k1)
+    o[O_REWARD] = reward
+    if code != RUNNING:
+        counters[i, DONE] = 1
+    elif k1 - base == q_des.shape[1] - 1:
+        code = REFILL
+    return code
+
+
+# -- calls from Python ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def step_one(i, fw, iw, pointers, action):
+    """:func:`env_period` of environment i with MuJoCo's warnings only counted (a :class:`~hover_twin.env.HoverEnv` step)."""
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    previous = _swap_handler(pointers, pointers[0, P_QUIET])
+    code = env_period(
+        i, iw[H_KIND], iw[H_OUTPUT], ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
+        counters, out, weights, action,
+    )  # fmt: skip
+    _swap_handler(pointers, previous)
+    return code
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def env_periods(active, fw, iw, pointers, actions, codes):
+    """:func:`env_period` of every active environment i with actions[i], in threads; codes[i] its outcome."""
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    kind, output = iw[H_KIND], iw[H_OUTPUT]
+    previous = _swap_handler(pointers, pointers[0, P_QUIET])
+    for i in prange(active.shape[0]):
+        if active[i]:
+            codes[i] = env_period(
+                i, kind, output, ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
+                counters, out, weights, actions[i],
+            )  # fmt: skip
+    _swap_handler(pointers, previous)
+
+
+@njit(cache=True)
+def observe_one(i, fw, iw, pointers):
+    """:func:`observe` of environment i (after its reset)."""
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    observe(i, pointers, sizes, rp, rs, q_des, q_rate, noise, dropout, counters, out)

@@ -1,0 +1,294 @@
+"""``HoverEnv``: the twin as a Gymnasium environment, one control period per step."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
+from ..core import loop, vector
+from ..core.mujoco_c import warning_message
+from ..core.status import EventSchedule
+from ..params import AXES, RunConfig
+from ..plant import DEFAULT_MODEL
+from ..result import COL_SAT_MASK, ExitStatus, SimResult
+from .lanes import SEED_BOUND, Lanes, episode_config
+from .settings import ACTIONS, EnvParams, resolve
+
+O_OBS, N_OBS = vector.O_OBS, vector.N_OBS
+O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD = (
+    vector.O_QUAT, vector.O_OMEGA, vector.O_ERROR, vector.O_VOLTAGE, vector.O_SAT, vector.O_TIME, vector.O_REWARD,
+)  # fmt: skip
+RUNNING, TERMINATED, TRUNCATED, REFILL, BAD_ACTION, ENDED = (
+    vector.RUNNING, vector.TERMINATED, vector.TRUNCATED, vector.REFILL, vector.BAD_ACTION, vector.ENDED,
+)  # fmt: skip
+COMPLETED = ExitStatus.COMPLETED
+F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled step is kept compiled for
+
+
+def scenario_overrides(scenario, duration, initial_euler_deg, overrides) -> dict[str, dict[str, Any]]:
+    """The command line's --scenario, --duration, --initial-euler as per-table overrides, on top of ``overrides``."""
+    out = {table: dict(fields) for table, fields in (overrides or {}).items()}
+    if scenario is not None:
+        out.setdefault("scenario", {})["name"] = scenario
+    if duration is not None:
+        out.setdefault("scenario", {})["duration"] = float(duration)
+    if initial_euler_deg is not None:
+        out.setdefault("scenario", {})["initial_euler_deg"] = tuple(float(v) for v in initial_euler_deg)
+    return out
+
+
+def spaces_of(config: RunConfig, output: int) -> tuple[spaces.Box, spaces.Box]:
+    """(action space, observation space) of one environment."""
+    vmax = config.actuator.max_voltage
+    if output == OUTPUT_VOLTAGE:
+        action = spaces.Box(0.0, np.float32(vmax), shape=(4,), dtype=np.float32)
+    else:  # u1 = V4^2 - V2^2, u2 = V3^2 - V1^2, u3 = V1^2 - V2^2 + V3^2 - V4^2 with 0 <= V_i <= V_max
+        high = np.array([vmax**2, vmax**2, 2 * vmax**2], dtype=np.float32)
+        action = spaces.Box(-high, high, dtype=np.float32)
+    high = np.array([1.0] * 8 + [max_quat_rate(config.scenario)] * 4)
+    return action, spaces.Box(-high, high, dtype=np.float64)
+
+
+def max_quat_rate(scenario) -> float:
+    """A bound of |d q_des / dt| per component: |omega_des| / 2 (plus rounding); 0 without tracking."""
+    if scenario.track_axis not in AXES:
+        return 0.0
+    return 0.5 * math.radians(scenario.amplitude_deg) * scenario.frequency * (1.0 + 1e-9)
+
+
+def info_of(o: np.ndarray, status: ExitStatus = COMPLETED) -> dict[str, Any]:
+    """The ``info`` of a step from a fresh copy of the out row (its arrays are views into that copy)."""
+    return {
+        "quat_wxyz": o[O_QUAT : O_QUAT + 4],
+        "omega_B": o[O_OMEGA : O_OMEGA + 3],
+        "error_angle_deg": o.item(O_ERROR),
+        "voltage_V": o[O_VOLTAGE : O_VOLTAGE + 4],
+        "saturation_mask": int(o.item(O_SAT)),
+        "time_s": o.item(O_TIME),
+        "status": status,
+    }
+
+
+class HoverEnv(gym.Env):
+    """The 3 DOF Hover twin as a Gymnasium environment: one step = one control period.
+
+    ``config``: a TOML file (every key optional, as ``hover-twin run --config``; its ``[env]``
+    table holds the reward weights), a :class:`~hover_twin.params.RunConfig`, or None (the
+    defaults). ``scenario``, ``duration``, ``initial_euler_deg``: as ``hover-twin run``'s
+    --scenario, --duration, --initial-euler; ``overrides``: any table's values
+    (``{"faults": {"sensor_delay_periods": 2}}``); ``env``: reward weights (:class:`EnvParams`
+    or a mapping of its fields). ``action``: "voltage" (the four motor voltages, V) or "virtual"
+    (u of eq. 5, V^2, turned into voltages by eq. 6). ``rrd``: record every episode to Rerun
+    (the first to this path, episode i >= 1 to ``<stem>-<i><suffix>``; a file is complete when
+    its episode ends, or at reset() or close() for an unfinished one). ``model``: the MJCF
+    (default: the packaged one). The config's ``[controller]`` is not used: the agent is the
+    controller.
+
+    Observation (float64, 12): the measured quat_wxyz the period's controller gets (quantised,
+    noisy, delayed and dropped out as configured), the desired quat_wxyz and d q_des/dt (1/s), all
+    at the start of the period the next action is applied in. ``info``: the true quat_wxyz and
+    omega_B (rad/s) at that time, the error angle (deg), ``time_s``, the applied voltages and
+    saturation mask (bit i: motor i + 1 at V_max) of the period just run, and the run's
+    :class:`~hover_twin.result.ExitStatus` (``message`` too when the episode ends; ``seed`` at a
+    reset). Actions are used at the precision given: a float64 action is not rounded to float32.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        config: RunConfig | str | Path | None = None,
+        *,
+        scenario: str | None = None,
+        duration: float | None = None,
+        initial_euler_deg=None,
+        overrides: Mapping[str, Mapping[str, Any]] | None = None,
+        action: str = "voltage",
+        env: EnvParams | Mapping[str, Any] | None = None,
+        rrd: str | Path | None = None,
+        model: str | Path | None = None,
+        render_mode: str | None = None,
+    ):
+        from ..simulate import cached_plant
+
+        if action not in ACTIONS:
+            raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode: this environment does not render (record to Rerun with rrd=PATH), got {render_mode!r}"
+            )
+        self.render_mode = None
+        self.config, self.env_params = resolve(config, scenario_overrides(scenario, duration, initial_euler_deg, overrides), env)
+        self.action_kind = action
+        self.output = OUTPUT_VOLTAGE if action == "voltage" else OUTPUT_VIRTUAL
+        self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
+        self.rrd = Path(rrd) if rrd is not None else None
+        self.lanes = Lanes(self.config, 1, self.output, self.plant, self.env_params, keep_rows=self.rrd is not None)
+        self.action_space, self.observation_space = spaces_of(self.config, self.output)
+        self.episode_config: RunConfig | None = None  # the run of the current episode (its seed in sensor.seed)
+        self.episodes = 0
+        self._out = self.lanes.out[0]
+        self._step = vector.step_one
+        self._args = (0, *self.lanes.args)
+        self._recording: contextlib.ExitStack | None = None
+        self._sink = None
+
+    # -- the episode ---------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """A new episode. ``seed``: the run's ``sensor.seed`` (the streams of ``hover-twin run
+        --seed``); without one, the first episode uses the config's seed and later ones seeds drawn
+        from the generator it seeded. ``options``: ``{"initial_euler_deg": (roll, pitch, yaw)}``."""
+        if seed is None and self._np_random is None:
+            seed = self.config.sensor.seed
+        super().reset(seed=seed)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(SEED_BOUND))
+        config = episode_config(self.config, episode_seed, options)
+        self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (reset)")
+        self.lanes.reset(0, config)
+        self.episode_config = config
+        if self.rrd is not None:
+            self._start_recording(config)
+        self.episodes += 1
+        o = self._out.copy()
+        info = info_of(o)
+        info["seed"] = episode_seed
+        return o[O_OBS : O_OBS + N_OBS], info
+
+    def step(self, action):
+        if type(action) is not np.ndarray or action.ndim != 1 or (action.dtype is not F32 and action.dtype is not F64):
+            action = self._as_action(action)
+        code = self._step(*self._args, action)
+        o = self._out.copy()
+        if code == RUNNING:
+            return (
+                o[:N_OBS],
+                o.item(O_REWARD),
+                False,
+                False,
+                {
+                    "quat_wxyz": o[O_QUAT : O_QUAT + 4],
+                    "omega_B": o[O_OMEGA : O_OMEGA + 3],
+                    "error_angle_deg": o.item(O_ERROR),
+                    "voltage_V": o[O_VOLTAGE : O_VOLTAGE + 4],
+                    "saturation_mask": int(o.item(O_SAT)),
+                    "time_s": o.item(O_TIME),
+                    "status": COMPLETED,
+                },
+            )
+        return self._step_end(code, o, action)
+
+    def _as_action(self, action) -> np.ndarray:
+        """Any other action as the float64 vector the compiled step takes (which is compiled per array type)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.ndim != 1:
+            raise ValueError(f"action: expected {self.action_space.shape[0]} numbers ({self.action_kind}), got shape {a.shape}")
+        return a
+
+    def _step_end(self, code: int, o: np.ndarray, action):
+        """The steps that are not plain: a refill of the inputs, the end of the episode, a refused call."""
+        if code == BAD_ACTION:
+            width = 3 if self.output == OUTPUT_VIRTUAL else 4
+            raise ValueError(f"action: expected {width} numbers ({self.action_kind}), got shape {np.shape(action)}")
+        if code == ENDED:
+            raise RuntimeError("step() without an episode: call reset() first (the last episode has ended)")
+        lanes = self.lanes
+        if code == REFILL:
+            k1 = lanes.period(0)
+            self._record_rows(k1)
+            lanes.refill(0)
+            late = lanes.clock_fault(0)
+            if late is None:
+                return o[:N_OBS], o.item(O_REWARD), False, False, info_of(o)
+            lanes.counters[0, vector.DONE] = 1
+            status, message = late
+            code = TERMINATED
+        else:
+            status, message = lanes.status(0)
+            if status is not COMPLETED:
+                code = TERMINATED
+        terminated, truncated = code == TERMINATED, code == TRUNCATED
+        info = info_of(o, status)
+        info["message"] = message
+        self._record_rows(lanes.period(0))
+        self._end_recording(status, message)
+        return o[:N_OBS], o.item(O_REWARD), terminated, truncated, info
+
+    def close(self):
+        self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
+        super().close()
+
+    # -- recording -----------------------------------------------------------------------------
+    # The rows of a chunk (C periods) stay in the lane's table; at each refill and at the end of the
+    # episode they go to the recording sink as a run's chunk would (simulate's observer contract),
+    # with the run's events (scheduled faults, first saturation, MuJoCo warnings, exit status).
+
+    def _rrd_path(self) -> Path:
+        if self.episodes == 0:
+            return self.rrd
+        return self.rrd.with_name(f"{self.rrd.stem}-{self.episodes}{self.rrd.suffix}")
+
+    def _start_recording(self, config: RunConfig) -> None:
+        from ..recording import open_recording
+
+        stack = contextlib.ExitStack()
+        self._sink = stack.enter_context(open_recording(config, rrd=self._rrd_path(), plant=self.plant))
+        self._recording = stack
+        self._events: list[tuple[float, str]] = []
+        self._schedule = EventSchedule(config)
+        self._sat_seen = False
+        self._recorded = 0
+
+    def _view(self, k0: int, k1: int, status: ExitStatus = COMPLETED, message: str = "") -> SimResult:
+        lanes = self.lanes
+        return SimResult(
+            config=self.episode_config,
+            raw=lanes.rows[0, : k1 - k0],
+            controller_signals=lanes.signal_names,
+            quat_des_wxyz=lanes.q_des[0, : k1 - k0],
+            status=status,
+            message=message,
+            events=self._events,
+            first_period=k0,
+        )
+
+    def _record_rows(self, k1: int) -> None:
+        """Rows base .. k1-1 (this chunk's) to the sink."""
+        if self._sink is None:
+            return
+        k0 = int(self.lanes.counters[0, vector.BASE])
+        if k1 <= k0 or k1 <= self._recorded:
+            return
+        dt = self.config.rates.control_dt
+        self._events.extend(self._schedule.due(k1))
+        sat = self.lanes.rows[0, : k1 - k0, COL_SAT_MASK]
+        if not self._sat_seen and sat.any():
+            self._sat_seen = True
+            first = k0 + int(np.argmax(sat != 0))
+            self._events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+        self._sink(self._view(k0, k1), k0, k1)
+        self._recorded = k1
+
+    def _end_recording(self, status: ExitStatus, message: str) -> None:
+        if self._sink is None:
+            return
+        sink, stack = self._sink, self._recording
+        self._sink = self._recording = None
+        try:
+            k = self.lanes.period(0)
+            dt = self.config.rates.control_dt
+            if int(self.lanes.faults[0, 0]) == loop.PHYSICS_WARNING:
+                self._events.append((k * dt, f"MuJoCo: {warning_message(self.lanes.data[0])}"))
+            if message:
+                self._events.append((k * dt, f"{status.value}: {message}"))
+            k0 = min(int(self.lanes.counters[0, vector.BASE]), k)
+            sink.finish(self._view(k0, k, status, message))
+        finally:
+            stack.close()

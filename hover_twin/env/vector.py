@@ -1,0 +1,244 @@
+"""``HoverVectorEnv``: N twins stepped together in threads of the compiled core, Gymnasium 1.x autoreset (NEXT_STEP)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
+from ..core import vector
+from ..params import RunConfig
+from ..plant import DEFAULT_MODEL
+from ..result import ExitStatus
+from .lanes import SEED_BOUND, Lanes, episode_config
+from .settings import ACTIONS, EnvParams, resolve
+from .single import F32, F64, scenario_overrides, spaces_of
+
+COMPLETED = ExitStatus.COMPLETED
+
+# A vector step is one short parallel region (~0.25 ms for 64 environments on 2 cores) ending at a
+# barrier, with ~20 us of Python between two. libgomp's default is to spin 300,000 times before a
+# waiting thread sleeps: on a machine whose cores other processes also want, a spinning thread loses
+# its core's turn and a step waits whole time slices for it. Measured on the shared 2-core machine
+# (64 environments, env steps x substeps over the bare rate of both cores measured meanwhile):
+# default spin 0.81 idle but 0.07 busy; OMP_WAIT_POLICY=PASSIVE (sleep at once) 0.60 idle, 0.81 busy;
+# GOMP_SPINCOUNT=2000 0.76 idle, 0.72-0.76 busy. Read when numba first starts its threads, so set
+# here, before that, unless the user chose (no effect if threads already ran in this process).
+SPIN_COUNT = "2000"
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["GOMP_SPINCOUNT"] = SPIN_COUNT
+
+
+class HoverVectorEnv(VectorEnv):
+    """``num_envs`` environments of :class:`~hover_twin.env.HoverEnv` (same arguments, no ``rrd``),
+    each on its own MjData, stepped by one call of the compiled core that runs them in ``prange``
+    threads (``nthread``: how many, 0 = one per core).
+
+    Autoreset (``metadata["autoreset_mode"]`` = NEXT_STEP, Gymnasium 1.x's default): the step that
+    ends an episode returns its last observation with terminated or truncated; the next step
+    resets that environment (its action is ignored) and returns the reset observation with reward
+    0 and neither flag. Each environment keeps its own period counter, so after autoresets they
+    are at different times. Seeds: ``reset(seed=s)`` gives environment i the episode seed s + i
+    (a list gives each its own); without a seed the first reset uses the config's seed + i; every
+    later episode of environment i (autoreset, or reset() without a seed) draws its seed from a
+    generator seeded with environment i's first seed, as :class:`HoverEnv` does, so environment
+    i's episodes are those of a HoverEnv reset with seed s + i, bit for bit.
+
+    ``infos``: the keys of HoverEnv's info as arrays over the environments, each with its
+    ``_key`` mask (``message`` where an episode ended, ``seed`` where one began).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: RunConfig | str | Path | None = None,
+        *,
+        scenario: str | None = None,
+        duration: float | None = None,
+        initial_euler_deg=None,
+        overrides: Mapping[str, Mapping[str, Any]] | None = None,
+        action: str = "voltage",
+        env: EnvParams | Mapping[str, Any] | None = None,
+        model: str | Path | None = None,
+        nthread: int = 0,
+        render_mode: str | None = None,
+    ):
+        from ..simulate import cached_plant
+
+        if action not in ACTIONS:
+            raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode: this environment does not render, got {render_mode!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs!r}")
+        self.render_mode = None
+        self.config, self.env_params = resolve(config, scenario_overrides(scenario, duration, initial_euler_deg, overrides), env)
+        self.num_envs = num_envs
+        self.action_kind = action
+        self.output = OUTPUT_VOLTAGE if action == "voltage" else OUTPUT_VIRTUAL
+        self.width = 4 if self.output == OUTPUT_VOLTAGE else 3
+        self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
+        self.nthread = nthread
+        self.lanes = Lanes(self.config, num_envs, self.output, self.plant, self.env_params)
+        self.single_action_space, self.single_observation_space = spaces_of(self.config, self.output)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._started = False
+        self._prev_done = np.zeros(num_envs, dtype=np.bool_)
+        self._status = np.full(num_envs, COMPLETED, dtype=object)
+        self._codes = np.zeros(num_envs, dtype=np.int64)
+        self._any_done = False
+        self._all = np.ones(num_envs, dtype=np.bool_)
+        self._all.flags.writeable = False
+        self._every = self._all  # the mask of the info keys every environment has
+        self._action_shape = (num_envs, self.width)
+        self.episode_seeds = np.zeros(num_envs, dtype=np.int64)  # the current episode's seed of each environment
+
+    # -- resets --------------------------------------------------------------------------------
+
+    def _reset_lane(self, i: int, seed: int | None, options) -> int:
+        if seed is not None:
+            self._rngs[i] = seeding.np_random(int(seed))[0]
+            episode_seed = int(seed)
+        else:
+            episode_seed = int(self._rngs[i].integers(SEED_BOUND))
+        self.lanes.reset(i, episode_config(self.config, episode_seed, options))
+        self._status[i] = COMPLETED
+        self.episode_seeds[i] = episode_seed
+        return episode_seed
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
+        """Every environment anew (see the class for the seeds); ``options`` as HoverEnv's, for all."""
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n if self._started else [self.config.sensor.seed + i for i in range(n)]
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = [int(s) for s in seed]
+            if len(seeds) != n:
+                raise ValueError(f"seed: expected {n} seeds, got {len(seeds)}")
+        super().reset(seed=seeds[0] if seeds[0] is not None else None)
+        for i in range(n):
+            self._reset_lane(i, seeds[i], options)
+        self._started = True
+        self._prev_done = np.zeros(n, dtype=np.bool_)
+        self._any_done = False
+        out = self.lanes.out.copy()
+        infos = self._infos(out, np.ones(n, dtype=np.bool_), None)
+        return np.ascontiguousarray(out[:, : vector.N_OBS]), infos
+
+    # -- steps ---------------------------------------------------------------------------------
+
+    def step(self, actions):
+        if type(actions) is not np.ndarray or (actions.dtype is not F32 and actions.dtype is not F64):
+            actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != self._action_shape:
+            raise ValueError(f"actions: expected shape ({self.num_envs}, {self.width}) ({self.action_kind}), got {actions.shape}")
+        if not self._started:
+            raise RuntimeError("step() before reset()")
+        lanes, codes = self.lanes, self._codes
+        done = self._prev_done
+        if self._any_done:  # NEXT_STEP: environments whose episode ended last step begin anew, their action ignored
+            for i in np.flatnonzero(done).tolist():
+                self._reset_lane(i, None, None)
+            active = ~done
+        else:
+            active = self._all
+        codes.fill(vector.RUNNING)
+        if self.nthread:
+            self._threaded(active, actions)
+        else:
+            vector.env_periods(active, *lanes.args, actions, codes)
+        terminated = np.zeros(self.num_envs, dtype=np.bool_)
+        truncated = np.zeros(self.num_envs, dtype=np.bool_)
+        messages = None
+        if codes.any():  # something other than a plain step: refills, ends of episodes
+            messages = self._outcomes(codes, terminated, truncated)
+        out = lanes.out.copy()
+        rewards = out[:, vector.O_REWARD]
+        if self._any_done:
+            rewards[done] = 0.0  # the reset step's (its out row holds no reward anyway)
+        infos = self._infos(out, done if self._any_done else None, messages)
+        self._prev_done = terminated | truncated
+        self._any_done = messages is not None
+        return np.ascontiguousarray(out[:, : vector.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
+
+    def _threaded(self, active, actions) -> None:
+        import numba
+
+        previous = numba.get_num_threads()
+        numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
+        try:
+            vector.env_periods(active, *self.lanes.args, actions, self._codes)
+        finally:
+            numba.set_num_threads(previous)
+
+    def _outcomes(self, codes, terminated, truncated) -> dict[int, str] | None:
+        """Refill the lanes that need it; mark the ended ones with the run's status. The messages of the ended ones."""
+        lanes = self.lanes
+        if codes.min() < vector.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
+            raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
+        for i in np.flatnonzero(codes == vector.REFILL).tolist():
+            lanes.refill(i)
+            if lanes.clock_fault(i) is not None:
+                lanes.counters[i, vector.DONE] = 1
+                codes[i] = vector.TERMINATED
+        ended = np.flatnonzero((codes == vector.TERMINATED) | (codes == vector.TRUNCATED)).tolist()
+        if not ended:
+            return None
+        messages = {}
+        for i in ended:
+            status, message = lanes.status(i)
+            self._status[i] = status
+            messages[i] = message
+            if status is not COMPLETED or codes[i] == vector.TERMINATED:
+                terminated[i] = True
+            else:
+                truncated[i] = True
+        return messages
+
+    def _infos(self, out: np.ndarray, began: np.ndarray | None, messages: dict[int, str] | None) -> dict[str, Any]:
+        """Views into this step's copy of the out rows; the masks of the keys every environment has are one
+        read-only array."""
+        o = vector
+        every = self._every
+        infos: dict[str, Any] = {
+            "quat_wxyz": out[:, o.O_QUAT : o.O_QUAT + 4],
+            "_quat_wxyz": every,
+            "omega_B": out[:, o.O_OMEGA : o.O_OMEGA + 3],
+            "_omega_B": every,
+            "error_angle_deg": out[:, o.O_ERROR],
+            "_error_angle_deg": every,
+            "voltage_V": out[:, o.O_VOLTAGE : o.O_VOLTAGE + 4],
+            "_voltage_V": every,
+            "saturation_mask": out[:, o.O_SAT].astype(np.int64),
+            "_saturation_mask": every,
+            "time_s": out[:, o.O_TIME],
+            "_time_s": every,
+            "status": self._status.copy(),
+            "_status": every,
+        }
+        if messages:
+            text = np.full(self.num_envs, None, dtype=object)
+            mask = np.zeros(self.num_envs, dtype=np.bool_)
+            for i, message in messages.items():
+                text[i] = message
+                mask[i] = True
+            infos["message"], infos["_message"] = text, mask
+        if began is not None:
+            infos["seed"] = np.where(began, self.episode_seeds, 0)
+            infos["_seed"] = began.copy()
+        return infos
+
+    def close_extras(self, **kwargs):
+        self.lanes = None
