@@ -1,3 +1,31 @@
 """hover_twin: a MuJoCo digital twin of the Quanser 3 DOF Hover with the paper's attitude controller."""
 
 __version__ = "0.1.0"
+
+
+def _compiled_code_cache() -> None:
+    """Keep numba's machine code in a folder named after the compiled sources.
+
+    numba re-compiles a cached function when its own file changes, not when a function it calls
+    (and inlines) changes in another file: after an edit or an upgrade the cache could run old code
+    without a word. So the cache lives under NUMBA_CACHE_DIR (or ~/.cache/hover_twin/numba) in a
+    subfolder named by a digest of every module that holds compiled code; any change to them
+    starts a fresh cache.
+    """
+    import hashlib
+    import os
+    from pathlib import Path
+
+    import numba
+
+    package = Path(__file__).resolve().parent
+    sources = sorted([*package.glob("core/*.py"), *package.glob("controllers/*.py"), package / "quat.py", package / "result.py"])
+    digest = hashlib.sha256()
+    for path in sources:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "hover_twin", "numba")
+    numba.config.CACHE_DIR = os.path.join(base, f"{numba.__version__}-{digest.hexdigest()[:16]}")
+
+
+_compiled_code_cache()

@@ -148,11 +148,13 @@ def main(argv=None) -> int:
     figures.update(measure_start())
     print(f"start: cold {figures['cold_start_s']} s (target <= 15), warm {figures['warm_start_s']} s (target <= 1.5)")
     figures["sweep"] = measure_sweep(1 if args.quick else 3)
+    figures["sweep"]["dask_over_local"] = __import__("bench_dask").measure_dask_over_local(1 if args.quick else 3)["dask_over_local"]  # target <= 1.3
     print("sweep: " + ", ".join(f"{k} = {v}" for k, v in figures["sweep"].items()))
     from bench_recording import measure_recording_overhead
 
     figures["recording"] = measure_recording_overhead()
     print("recording: " + ", ".join(f"{k} = {v}" for k, v in figures["recording"].items()))
+    figures["env"] = __import__("bench_env").measure_env(3 if args.quick else 5)  # single_steps_per_s, vector_ratio, ...
     print(json.dumps(figures))
     return 0
 
