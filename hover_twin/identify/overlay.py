@@ -1,0 +1,95 @@
+"""``identify --rrd``: measured and re-simulated angles overlaid in a Rerun recording.
+
+Entities (timeline ``sim_time``, the log's period index times the control period):
+
+=========================  =========================================================  ====
+``identify/roll``          measured (the log's roll_meas_deg), re-simulated (the       deg
+                           windows' replay with the fitted plant, from each window's
+                           fitted start state; it jumps at window starts)
+``identify/pitch``         the same for pitch                                          deg
+``identify/yaw``           the same for yaw (both wrapped to (-180, 180])              deg
+``identify/residual``      re-simulated minus measured, roll, pitch, yaw               deg
+``identify/window_start``  1 at the first period of each window (points)               1
+``identify/report``        the printed report (TextDocument, static)
+=========================  =========================================================  ====
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from ..output import atomic_path
+from ..quat import wrap_angle
+from .report import Identification, format_report
+
+APPLICATION_ID = "hover_twin_identify"
+TIMELINE = "sim_time"
+AXES = ("roll", "pitch", "yaw")
+MEASURED_COLOR, SIMULATED_COLOR = (120, 120, 120), (230, 90, 20)
+RESIDUAL_COLORS = ((220, 50, 50), (50, 160, 50), (50, 90, 220))
+
+
+def write_overlay(ident: Identification, path: Path, report: str | None = None) -> None:
+    """An .rrd at ``path``, written to a temporary name beside it and renamed when complete."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    r = ident.result
+    w = r.windows
+    dt = ident.base.rates.control_dt
+    t = np.arange(w.lead_in, w.end) * dt
+    measured = ident.log.angles_deg[w.lead_in : w.end].copy()
+    simulated = r.replayed_deg()
+    measured[:, 2] = np.degrees(wrap_angle(np.radians(measured[:, 2])))
+    simulated[:, 2] = np.degrees(wrap_angle(np.radians(simulated[:, 2])))
+    residual = simulated - measured
+    residual[:, 2] = np.degrees(wrap_angle(np.radians(residual[:, 2])))
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                *(
+                    rrb.TimeSeriesView(
+                        origin=f"identify/{a}", name=f"{a.capitalize()} [deg]", plot_legend=rrb.PlotLegend(visible=True)
+                    )
+                    for a in AXES
+                ),
+                rrb.TimeSeriesView(
+                    origin="identify/residual", name="Re-simulated minus measured [deg]", plot_legend=rrb.PlotLegend(visible=True)
+                ),
+            ),
+            rrb.TextDocumentView(origin="identify/report", name="Identification"),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE),
+    )
+    with atomic_path(path, "--rrd") as tmp:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        rec.save(str(tmp), default_blueprint=blueprint)
+        try:
+            rec.send_recording_name(f"identify {ident.log.path.name}")
+            times = [rr.TimeColumn(TIMELINE, duration=t)]
+            for i, axis in enumerate(AXES):
+                entity = f"identify/{axis}"
+                rec.log(
+                    entity,
+                    rr.SeriesLines(names=["measured", "re-simulated"], colors=[MEASURED_COLOR, SIMULATED_COLOR]),
+                    static=True,
+                )
+                rec.send_columns(
+                    entity, indexes=times, columns=rr.Scalars.columns(scalars=np.column_stack([measured[:, i], simulated[:, i]]))
+                )
+            rec.log("identify/residual", rr.SeriesLines(names=list(AXES), colors=list(RESIDUAL_COLORS)), static=True)
+            rec.send_columns("identify/residual", indexes=times, columns=rr.Scalars.columns(scalars=residual))
+            starts = r.windows.starts * dt
+            rec.log("identify/window_start", rr.SeriesPoints(names=["window start"], colors=[(0, 0, 0)]), static=True)
+            rec.send_columns(
+                "identify/window_start",
+                indexes=[rr.TimeColumn(TIMELINE, duration=starts)],
+                columns=rr.Scalars.columns(scalars=np.ones(starts.size)),
+            )
+            rec.log("identify/report", rr.TextDocument(report if report is not None else format_report(ident)), static=True)
+        finally:
+            rec.disconnect()  # writes the footer; the file is complete before the rename

@@ -1,0 +1,159 @@
+"""The plant keys a log can be fitted for, their scaling, and the combinations it cannot separate.
+
+From attitude and voltages alone the dynamics see the input gain only through J^-1 B, i.e.
+b l Kv^2 / J_x, b l Kv^2 / J_y and d Kv^2 / J_z (eqs. 1-4): scaling J and B together leaves every
+trajectory unchanged. So thrust_coef and inertia cannot both be fitted, nor drag_coef and
+inertia, and voltage_const and arm_length never enter except through b l Kv^2 and d Kv^2 (with the
+base config's J they would just be thrust_coef and drag_coef by another name); these are refused
+with one line naming the identifiable combination.
+
+Each fitted number is a component of the optimiser's vector in units of a reference scale (the
+base value, or a typical value where the base is 0), so that every component is of order 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import ParameterError, PlantParams
+
+DEFAULT_KEYS = ("thrust_coef", "drag_coef")
+FITTABLE = ("thrust_coef", "drag_coef", "inertia", "rotor_inertia", "motor_time_constant")
+TYPICAL = {"rotor_inertia": 3.0e-5, "motor_time_constant": 0.02}  # reference scales where the base value is 0
+# bounds of the factor x = value / scale
+BOUNDS = {
+    "thrust_coef": (0.05, 20.0),
+    "drag_coef": (0.05, 20.0),
+    "inertia": (0.2, 5.0),
+    "rotor_inertia": (1e-6, 100.0),  # > 0: J_r = 0 is another model (no rotor bodies)
+    "motor_time_constant": (0.0, 25.0),  # times 20 ms: up to 0.5 s
+}
+UNITS = {
+    "thrust_coef": "N/(rad/s)^2",
+    "drag_coef": "N m/(rad/s)^2",
+    "inertia": "kg m^2",
+    "rotor_inertia": "kg m^2",
+    "motor_time_constant": "s",
+}
+ROLL_PITCH_KEYS = ("thrust_coef", "inertia", "rotor_inertia", "motor_time_constant")
+YAW_KEYS = ("drag_coef", "inertia")
+
+J_INV_B = "J^-1 B = diag(b l Kv^2 / J_x, b l Kv^2 / J_y, d Kv^2 / J_z)"
+
+
+class FitKeyError(ValueError):
+    """A --fit list the identification cannot do, as one line."""
+
+
+def parse_keys(text: str | None) -> tuple[str, ...]:
+    """The keys of a ``--fit`` list (default thrust_coef,drag_coef), in FITTABLE order."""
+    if text is None:
+        return DEFAULT_KEYS
+    keys = [k.strip().removeprefix("plant.") for k in text.split(",") if k.strip()]
+    if not keys:
+        raise FitKeyError("--fit: expected a comma-separated list of plant keys, got nothing")
+    for key in keys:
+        if key in ("voltage_const", "arm_length"):
+            raise FitKeyError(
+                f"--fit: {key} enters the dynamics only through b l Kv^2 and d Kv^2 "
+                f"(identifiable: {J_INV_B}); fit thrust_coef and drag_coef instead"
+            )
+        if key not in FITTABLE:
+            raise FitKeyError(f"--fit: unknown or unfittable key {key!r}; expected some of {', '.join(FITTABLE)}")
+    if len(set(keys)) != len(keys):
+        raise FitKeyError(f"--fit: a key is listed twice: {text}")
+    if "inertia" in keys:
+        for gain in ("thrust_coef", "drag_coef"):
+            if gain in keys:
+                raise FitKeyError(
+                    f"--fit: inertia and {gain} cannot both be fitted: from attitude and voltages only {J_INV_B} is identifiable"
+                )
+    return tuple(k for k in FITTABLE if k in keys)
+
+
+@dataclass(frozen=True)
+class Parameterization:
+    """Fitted keys <-> the optimiser's global vector: one component per scalar (inertia has three)."""
+
+    base: PlantParams
+    keys: tuple[str, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Display name of each component: ``thrust_coef``, ``inertia[0]``, ..."""
+        out = []
+        for key in self.keys:
+            if key == "inertia":
+                out.extend(f"inertia[{i}]" for i in range(3))
+            else:
+                out.append(key)
+        return tuple(out)
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        return tuple(UNITS[n.split("[")[0]] for n in self.names)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def scales(self) -> np.ndarray:
+        out = []
+        for key in self.keys:
+            if key == "inertia":
+                out.extend(self.base.inertia)
+            else:
+                value = getattr(self.base, key)
+                out.append(value if value > 0 else TYPICAL[key])
+        return np.array(out)
+
+    def initial(self) -> np.ndarray:
+        """The base config's values as factors (a typical value's 1 where the base is 0)."""
+        values = self.values(self.base)
+        scales = self.scales()
+        x = values / scales
+        for i, name in enumerate(self.names):
+            if values[i] == 0.0:
+                x[i] = 1.0
+        return x
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = [], []
+        for name in self.names:
+            a, b = BOUNDS[name.split("[")[0]]
+            lo.append(a)
+            hi.append(b)
+        return np.array(lo), np.array(hi)
+
+    def values(self, plant: PlantParams) -> np.ndarray:
+        """The fitted keys' values of a plant, in physical units."""
+        out = []
+        for key in self.keys:
+            if key == "inertia":
+                out.extend(plant.inertia)
+            else:
+                out.append(getattr(plant, key))
+        return np.array(out, dtype=float)
+
+    def plant(self, x: np.ndarray) -> PlantParams:
+        """The base plant with the fitted keys set from factors ``x``; ParameterError if not physical."""
+        v = np.asarray(x, dtype=float) * self.scales()
+        changes, i = {}, 0
+        for key in self.keys:
+            if key == "inertia":
+                changes["inertia"] = tuple(float(a) for a in v[i : i + 3])
+                i += 3
+            else:
+                changes[key] = float(v[i])
+                i += 1
+        return dataclasses.replace(self.base, **changes)
+
+    def check(self, x: np.ndarray) -> str | None:
+        try:
+            self.plant(x)
+        except ParameterError as exc:
+            return str(exc)
+        return None

@@ -1,0 +1,158 @@
+"""What ``hover-twin identify`` prints and writes: the estimates, the gain condition of the fitted plant, the TOML."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import build_config, to_toml
+from ..gains import GainAnalysis, analyse, format_analysis
+from ..params import RunConfig
+from .fitting import LEVEL, FitResult
+from .log import FlightLog
+
+
+@dataclass(frozen=True)
+class Identification:
+    """A fit with the configs it was made for: the base and the base with the fitted plant."""
+
+    log: FlightLog
+    base: RunConfig
+    fitted: RunConfig
+    result: FitResult
+
+    @property
+    def analysis(self) -> GainAnalysis:
+        return analyse(self.fitted)
+
+    def lambda_interval(self) -> tuple[np.ndarray, np.ndarray]:
+        """The 95 % interval of each diagonal entry of Lambda = B B_hat^-1: B is b l Kv^2 (roll, pitch), d Kv^2
+        (yaw); a fitted b or d carries its relative interval over, everything else enters as the config has it."""
+        lam = np.array(self.fitted.input_gain_mismatch)
+        rel = np.zeros(3)
+        for name, est, hw in zip(self.result.names, self.result.estimate, self.result.half_width):
+            if name == "thrust_coef":
+                rel[:2] = hw / est
+            elif name == "drag_coef":
+                rel[2] = hw / est
+        return lam * (1 - rel), lam * (1 + rel)
+
+
+def identification(log: FlightLog, base: RunConfig, result: FitResult) -> Identification:
+    return Identification(log=log, base=base, fitted=dataclasses.replace(base, plant=result.plant), result=result)
+
+
+def plant_toml(ident: Identification) -> str:
+    """The ``[plant]`` table of the fitted config, every key, with a comment of where it came from."""
+    text = to_toml(ident.fitted)
+    lines = text.splitlines()
+    start = lines.index("[plant]")
+    end = next((i for i in range(start + 1, len(lines)) if not lines[i].strip()), len(lines))
+    r = ident.result
+    fitted = ", ".join(f"{n} = {e:.6g} +/- {h:.2g}" for n, e, h in zip(r.names, r.estimate, r.half_width))
+    header = [
+        f"# hover-twin identify {ident.log.path.name}: fitted {fitted} ({100 * LEVEL:g} % intervals);",
+        f"# residual {r.rms_deg:.4g} deg RMS; the other keys as in the base config",
+    ]
+    return "\n".join(header + lines[start:end]) + "\n"
+
+
+def check_round_trip(text: str, ident: Identification) -> None:
+    """The written table gives back the fitted plant (raises if the formatting lost a digit)."""
+    import tomllib
+
+    plant = build_config(tomllib.loads(text)).plant
+    if plant != ident.fitted.plant:  # pragma: no cover - to_toml writes repr() of every float
+        raise AssertionError(f"the [plant] table does not round-trip: {plant} != {ident.fitted.plant}")
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.5g}"
+
+
+def format_report(ident: Identification) -> str:
+    r, log, base = ident.result, ident.log, ident.base
+    p = r.parameterization
+    w = r.windows
+    fixed = [
+        k
+        for k in ("thrust_coef", "drag_coef", "inertia", "voltage_const", "arm_length", "rotor_inertia", "motor_time_constant")
+        if k not in p.keys
+    ]
+    noise = base.sensor.noise
+    sensor = f"encoders {base.sensor.counts_per_rev} counts/rev" if base.sensor.counts_per_rev else "unquantised angles"
+    sensor += (
+        f", {100 * noise:g} % relative quaternion noise (its bias on the angles is modelled)" if noise else ", no added noise"
+    )
+    rows = [
+        (
+            "log",
+            (
+                f"{log.path.name}: {log.n} rows, {log.duration_s:g} s at {1 / log.dt:.4g} Hz; "
+                "read time_s, V1..V4, roll/pitch/yaw_meas_deg"
+            ),
+        ),
+        (
+            "windows",
+            (
+                f"{w.count} of {w.length * base.rates.control_dt:g} s from t = {w.lead_in * base.rates.control_dt:g} s "
+                f"({w.n_periods} periods), each from its own fitted attitude and rates"
+            ),
+        ),
+        ("sensor model (base config)", sensor),
+        ("from the base config", ", ".join(fixed)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    out = [f"{k:<{width}}  {v}" for k, v in rows]
+    out.append("")
+    base_values = p.values(base.plant)
+    table = [("key", "estimate", f"{100 * LEVEL:g} % interval", "+/-", "base", "unit")]
+    for name, unit, est, hw, b in zip(r.names, p.units, r.estimate, r.half_width, base_values):
+        rel = f"{100 * hw / abs(est):.3g} %" if est else "-"
+        table.append((name, f"{est:.6g}", f"[{est - hw:.6g}, {est + hw:.6g}]", rel, f"{b:.5g}", unit))
+    widths = [max(len(row[i]) for row in table) for i in range(6)]
+    for row in table:
+        cells = [
+            row[0].ljust(widths[0]),
+            row[1].rjust(widths[1]),
+            row[2].ljust(widths[2]),
+            row[3].rjust(widths[3]),
+            row[4].rjust(widths[4]),
+            row[5],
+        ]
+        out.append("  ".join(cells).rstrip())
+    if r.correlation.shape[0] > 1:
+        pairs = [
+            f"{r.names[i]}/{r.names[j]} {r.correlation[i, j]:+.2f}"
+            for i in range(len(r.names))
+            for j in range(i + 1, len(r.names))
+        ]
+        out.append("correlation: " + ", ".join(pairs))
+    out.append("")
+    axes = " / ".join(f"{v:.4g}" for v in r.rms_axis_deg)
+    out.append(
+        f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
+        f"the base plant's, in {r.short_window_s:g} s windows from fitted states: {r.rms_base_deg:.4g} deg"
+    )
+    lam = ident.fitted.input_gain_mismatch
+    lo, hi = ident.lambda_interval()
+    lam_base = base.input_gain_mismatch
+    out.append(
+        "Lambda = B B_hat^-1  "
+        + ", ".join(f"{v:.5g} [{a:.4g}, {b:.4g}]" for v, a, b in zip(lam, lo, hi))
+        + f" (base plant: {', '.join(_fmt(v) for v in lam_base)}; B_hat from [estimates])"
+    )
+    out.append("")
+    out.append("gain condition (43) with the identified plant (as check-gains --no-sweep):")
+    out.append(format_analysis(ident.analysis))
+    out.append("")
+    out.append(f"fit: {r.evaluations} replays of the log, {r.wall_time_s:.1f} s")
+    return "\n".join(out)
+
+
+def relative_half_width(result: FitResult) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(result.estimate != 0, result.half_width / np.abs(result.estimate), math.inf)
