@@ -191,7 +191,7 @@ def first_torque(k_run, run_params, run_state, torque):
         torque_B(dist, step, step * run_params[R_PHYSICS_DT], run_state[S_GUST : S_GUST + 3], torque)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # the GIL is free while a run computes: recording and output threads go on
 def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params, run_state, k0, q_des, noise, gust_normals, dropout, rows, fault):
     """Advance one run over len(q_des) periods from period k0; returns how many rows are complete
     (``fault`` says why fewer). ``gust_normals`` has substeps rows per period (or none), ``dropout``

@@ -3,7 +3,8 @@
 Only exact arithmetic happens here (copies, float64 products, float64 -> float32 casts, the same
 operations in the same order as the numpy expressions they replace, so the recorded numbers are
 the same to the bit); every transcendental function (sin, cos, arctan2, ...) stays in numpy,
-whose results compiled code would not always reproduce to the last bit.
+whose results compiled code would not always reproduce to the last bit. The loops release the
+GIL (``nogil``): in a worker thread they do not hold up the simulating thread.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def half_angles(raw, first_col, scale, out):
     """out[i, r] = scale * raw[i, first_col + r]: the logged rotor half angles (n, 4)."""
     for i in range(raw.shape[0]):
@@ -19,7 +20,7 @@ def half_angles(raw, first_col, scale, out):
             out[i, r] = scale * raw[i, first_col + r]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def poses(raw, q_des, quat_col, volt_col, sin_half, cos_half, axes, thrust_m_per_V2, quats, spins, vectors):
     """Per row i: the frame's and the desired attitude as xyzw (``quats[0]``, ``quats[1]``), rotor
     r's hinge rotation by the display angle as xyzw (``spins[r]``: sin(half) * axis, cos(half)),
@@ -45,7 +46,7 @@ def poses(raw, q_des, quat_col, volt_col, sin_half, cos_half, axes, thrust_m_per
             vectors[i, r, 2] = thrust_m_per_V2 * v * v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scalars(raw, euler, euler_des, euler_meas, angle, error_wxyz, columns, widths, out):
     """The values of every Scalars entity of a batch, one entity after the other, each row-major:
     attitude roll, pitch, yaw (rows of [actual, desired, measured]), the error angle, e_v, then

@@ -22,7 +22,8 @@ import threading
 
 from ..files import Target, WriteFailed, Writer
 
-CHUNK_BYTES = 1 << 16
+CHUNK_BYTES = 1 << 20
+PIPE_BYTES = 1 << 20  # a larger FIFO buffer: fewer wake-ups of the drain thread
 CLOSE_TIMEOUT_S = 8.0  # after Rerun closes the FIFO, the output has this long to take the rest
 MAX_BACKLOG_BYTES = 256 << 20
 
@@ -47,6 +48,10 @@ class RrdOutput:
 
     def _read(self) -> None:
         with open(self.fifo, "rb", buffering=0) as source:  # returns once Rerun opens the FIFO
+            with contextlib.suppress(OSError, AttributeError):  # Linux only; the default 64 KB works too
+                import fcntl
+
+                fcntl.fcntl(source.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
             while True:
                 data = source.read(CHUNK_BYTES)
                 if not data:

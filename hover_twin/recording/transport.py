@@ -30,6 +30,7 @@ from .sink import DEFAULT_BATCH_S, DEFAULT_LATENCY_S, RecordingSink, new_recordi
 
 DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
 SPAWN_PORT = 9876  # where ``--spawn`` starts the viewer (Rerun's default)
+SWITCH_INTERVAL_S = 0.0005  # sys.setswitchinterval while a threaded sink runs beside the simulation
 
 
 class RecordingError(ValueError):
@@ -129,6 +130,7 @@ def open_recording(
         raise RecordingError("--rrd: a recording cannot go to standard output; give a path, a FIFO or a device")
     output = RrdOutput(target) if target is not None else None
     rec = sink = None
+    previous_switch = None
     try:
         rec = new_recording(config, recording_id=recording_id)
         urls = []
@@ -142,11 +144,18 @@ def open_recording(
         if threaded is None:
             threaded = threaded_by_default()
         sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s, threaded=threaded)
+        if threaded:
+            # the run comes back for the GIL between chunks while the sink's thread holds it: a short
+            # switch interval keeps that wait short (5 ms by default; measured: 200 s runs +30 % -> +15 %)
+            previous_switch = sys.getswitchinterval()
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         if output is not None:
             sink.output_error = lambda: output.error
         yield sink
     except BaseException as exc:
         keep = isinstance(exc, KeyboardInterrupt)
+        if previous_switch is not None:
+            sys.setswitchinterval(previous_switch)
         with interrupts_deferred():
             if sink is not None:
                 sink.close(raise_error=False)  # what was handed over is sent first
@@ -160,6 +169,8 @@ def open_recording(
                         output.close(keep=keep)
         raise
     else:
+        if previous_switch is not None:
+            sys.setswitchinterval(previous_switch)
         with interrupts_deferred():
             sink.close()
             if urls:
