@@ -7,6 +7,8 @@ measurements up to t_k only.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numba import njit
 
@@ -28,9 +30,17 @@ def filter_matrices(k: float, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
+@lru_cache(maxsize=256)
+def _zoh_filter(k: float, alpha: float, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    ad, bd = zoh(*filter_matrices(k, alpha), dt)
+    return tuple(ad.ravel().tolist()), tuple(bd.tolist())
+
+
 def zoh_filter(k: float, alpha: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: x+ = Ad x + Bd e_v with e_v held over dt."""
-    return zoh(*filter_matrices(k, alpha), dt)
+    """Exact zero-order-hold discretisation: x+ = Ad x + Bd e_v with e_v held over dt (computed
+    once per gains and period: a sweep builds a controller per run)."""
+    ad, bd = _zoh_filter(float(k), float(alpha), float(dt))
+    return np.array(ad).reshape(2, 2), np.array(bd)
 
 
 @njit(cache=True)
