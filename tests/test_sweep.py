@@ -174,13 +174,13 @@ def test_output_roundtrip_and_resume(tmp_path, suffix, monkeypatch):
     out2 = tmp_path / f"again{suffix}"
     sw.write_rows(rows[:3], part_path(out2), suffix[1:])
     ran = []
-    real = sw.run_unit
+    real = sw.runner.simulate_unit
 
     def counting(specs, *args, **kwargs):
         ran.extend(s.index for s in specs)
         return real(specs, *args, **kwargs)
 
-    monkeypatch.setattr(sw.runner, "run_unit", counting)
+    monkeypatch.setattr(sw.runner, "simulate_unit", counting)
     resumed = run_sweep(base, settings, angles=(5, 10, 15), out=out2, resume=True, workers=1)
     assert sorted(ran) == [3, 4, 5] and resumed.resumed == 3
     assert same_rows(read_rows(out2), rows)
@@ -212,7 +212,7 @@ def test_interrupt_keeps_the_finished_batches(tmp_path, monkeypatch):
     base = short(1.0)
     out = tmp_path / "s.csv"
     calls = []
-    real = sw.run_unit
+    real = sw.runner.simulate_unit
 
     def interrupted_second(specs, *args, **kwargs):
         calls.append(len(specs))
@@ -220,11 +220,11 @@ def test_interrupt_keeps_the_finished_batches(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(specs, *args, **kwargs)
 
-    monkeypatch.setattr(sw.runner, "run_unit", interrupted_second)
+    monkeypatch.setattr(sw.runner, "simulate_unit", interrupted_second)
     outcome = run_sweep(base, SweepSettings(), angles=(5, 10, 15, 20), out=out, workers=1, max_batch=4)
     assert outcome.interrupted and len(outcome.rows) == 4
     assert not out.exists() and len(read_rows(part_path(out))) == 4
-    monkeypatch.setattr(sw.runner, "run_unit", real)
+    monkeypatch.setattr(sw.runner, "simulate_unit", real)
     done = run_sweep(base, SweepSettings(), angles=(5, 10, 15, 20), out=out, resume=True, workers=1, max_batch=4)
     assert len(done.rows) == 8 and done.resumed == 4 and out.exists()
 

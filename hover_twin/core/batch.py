@@ -111,28 +111,34 @@ class BatchRun:
         self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
 
-    def run(self, progress: ProgressFn | None = None, *, copy: bool = True) -> list[SimResult]:
+    def run(self, progress: ProgressFn | None = None, *, copy: bool = True, stop=None) -> list[SimResult]:
         """One SimResult per run, in order. ``copy=False`` gives raw tables that are views into the
-        batch's buffer (no copy; the buffer lives as long as any of them)."""
+        batch's buffer (no copy; the buffer lives as long as any of them). ``stop`` (a
+        threading.Event) ends the runs after the current chunk, as interrupted."""
         start = time.perf_counter()
         previous_threads = numba.get_num_threads()
         if self.nthread:
             numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:
             with quiet_warnings():
-                self._run(progress)
+                self._run(progress, stop)
         finally:
             numba.set_num_threads(previous_threads)
         wall = (time.perf_counter() - start) / self.nsim
         return [self.result(i, wall, copy=copy) for i in range(self.nsim)]
 
-    def _run(self, progress: ProgressFn | None) -> None:
+    def _run(self, progress: ProgressFn | None, stop=None) -> None:
         dt, physics_dt = self.rates.control_dt, self.rates.physics_dt
         chunk = max(1, int(round(self.rates.control_hz)))
         active = np.ones(self.nsim, dtype=np.bool_)
         done = np.zeros(self.nsim, dtype=np.int64)
         k0 = 0
         while k0 < self.n and active.any():
+            if stop is not None and stop.is_set():
+                for i in np.nonzero(active)[0].tolist():
+                    st = self.status[i]
+                    st.status, st.message = ExitStatus.INTERRUPTED, f"interrupted at t = {st.rows * dt:.3f} s"
+                return
             k1 = min(k0 + chunk, self.n)
             loop.run_batch_periods(
                 self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.run_params, self.run_states,

@@ -50,14 +50,23 @@ def _units(specs: Sequence[RunSpec], workers: int, max_batch: int) -> list[list[
     return units
 
 
-def run_unit(specs: Sequence[RunSpec], nthread: int = 0, progress: Callable[[int], None] | None = None, vary: tuple = ()) -> list[dict]:
-    """Rows of one batch of runs, advanced together in ``nthread`` threads (0: one per core)."""
+def simulate_unit(specs: Sequence[RunSpec], nthread: int = 0, progress: Callable[[int], None] | None = None, stop=None) -> list:
+    """The results of one batch of runs, advanced together in ``nthread`` threads (0: one per core);
+    ``stop`` (a threading.Event) ends it after the current chunk."""
     from ..core.batch import BatchRun
 
     n_runs = len(specs)
     report = (lambda periods: progress(periods * n_runs)) if progress is not None else None
-    results = BatchRun([s.config for s in specs], nthread=nthread).run(report, copy=False)
+    return BatchRun([s.config for s in specs], nthread=nthread).run(report, copy=False, stop=stop)
+
+
+def unit_rows(specs: Sequence[RunSpec], results: list, vary: tuple = ()) -> list[dict]:
     return [result_row(s, r, vary) for s, r in zip(specs, results)]
+
+
+def run_unit(specs: Sequence[RunSpec], nthread: int = 0, progress: Callable[[int], None] | None = None, vary: tuple = ()) -> list[dict]:
+    """Rows of one batch of runs (a Dask worker's task)."""
+    return unit_rows(specs, simulate_unit(specs, nthread, progress), vary)
 
 
 class Progress:
@@ -103,15 +112,30 @@ def execute(
     """Run ``specs`` in batches on ``workers`` threads (0: one per core); ``on_rows`` sees the rows
     of every finished batch (to write them out). A KeyboardInterrupt (SIGINT, or SIGTERM turned
     into one by the caller) stops it after the current chunk of periods; the rows reported so far stand.
+
+    The batches are simulated in a helper thread (the compiled batch releases the GIL), so that
+    the rows of one batch (metrics from its arrays, in Python) are made while the next simulates.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     threads = workers or os.cpu_count() or 1
     rows: list[dict] = []
     report = (lambda n: progress.add(periods=n)) if progress is not None else None
-    for unit in _units(specs, 1, max_batch):
-        unit_rows = run_unit(unit, threads, report, vary)
-        rows.extend(unit_rows)
-        if progress is not None:
-            progress.add(runs=len(unit_rows))
-        if on_rows is not None:
-            on_rows(unit_rows)
+    units = _units(specs, 1, max_batch)
+    stop = threading.Event()
+    with ThreadPoolExecutor(1, thread_name_prefix="hover-twin batch") as pool:
+        try:
+            running = pool.submit(simulate_unit, units[0], threads, report, stop) if units else None
+            for i, unit in enumerate(units):
+                results = running.result()
+                running = pool.submit(simulate_unit, units[i + 1], threads, report, stop) if i + 1 < len(units) else None
+                finished = unit_rows(unit, results, vary)
+                rows.extend(finished)
+                if progress is not None:
+                    progress.add(runs=len(finished))
+                if on_rows is not None:
+                    on_rows(finished)
+        except BaseException:
+            stop.set()  # the batch in the helper thread ends at its next chunk
+            raise
     return rows
