@@ -230,3 +230,21 @@ def atomic_path(path: str | Path | Target, flag: str = "output") -> Iterator[Pat
         if isinstance(exc, OSError) and not isinstance(exc, WriteFailed):
             raise target.failed(exc) from None
         raise
+
+
+def write_text(path: str | Path, text: str, flag: str = "output") -> None:
+    """A whole text file (a report), through the same rules as every other output."""
+    writer = Writer(Target(path, flag))
+    try:
+        writer.write(text)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.commit()
+
+
+def save_figure(figure, path: str | Path, flag: str = "output", **options) -> None:
+    """A matplotlib figure to ``path`` (format from its name), atomically."""
+    suffix = Path(str(path)).suffix.lstrip(".") or "png"
+    with atomic_path(path, flag) as tmp:
+        figure.savefig(tmp, format=suffix, **options)

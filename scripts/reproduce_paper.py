@@ -30,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.core.batch import run_batch  # noqa: E402
 from hover_twin.gains import analyse, scale_sweep  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
@@ -102,7 +103,7 @@ def plot_pair(key: str, results, folder: Path) -> tuple[str, str]:
     fig.suptitle(f"Fig. {fa} (twin): {title}", fontsize=10)
     fig.tight_layout()
     name = f"fig{fa}_{key}_angles.png"
-    fig.savefig(folder / name, dpi=72)
+    save_figure(fig, folder / name, dpi=72)
     plt.close(fig)
     names.append(name)
     # voltages V1..V4
@@ -121,7 +122,7 @@ def plot_pair(key: str, results, folder: Path) -> tuple[str, str]:
     fig.suptitle(f"Fig. {fv} (twin): {title}, motor voltages (red: {vmax:g} V limit)", fontsize=10)
     fig.tight_layout()
     name = f"fig{fv}_{key}_voltages.png"
-    fig.savefig(folder / name, dpi=72)
+    save_figure(fig, folder / name, dpi=72)
     plt.close(fig)
     names.append(name)
     return names[0], names[1]
@@ -344,7 +345,7 @@ def main(argv=None) -> int:
         "The yaw axis carries the largest mismatch (Lambda = 0.1 against 0.167 on roll and pitch) and the smallest gain (k = 0.7), "
         "and its error decays over tens of seconds; the paper's text says nothing about the yaw response beyond the 4 s claim.\n"
     )
-    (folder / "paper_reproduction.md").write_text("\n".join(md))
+    write_text(folder / "paper_reproduction.md", "\n".join(md))
     print(f"wrote {folder / 'paper_reproduction.md'} and {sum(len(v) for v in pngs.values())} figures")
     return 0
 

@@ -34,6 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.gains import scale_sweep  # noqa: E402
 from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
 from hover_twin.sweep import SweepSettings, execute, plan  # noqa: E402
@@ -144,7 +145,7 @@ def plot_axis(path: Path, title: str, xlabel: str, xs, table: dict, log: bool = 
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -171,7 +172,7 @@ def plot_scale(path: Path, scale: dict) -> None:
     ax.set_title("(a) Input-gain uncertainty")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -185,7 +186,7 @@ def plot_bars(path: Path, title: str, labels, values: dict) -> None:
     ax.set_title(title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 
@@ -302,7 +303,7 @@ def main(argv=None) -> int:
     report += verdict(headline, scale, torque_rows)
     wall = time.perf_counter() - start
     report += ["", f"The whole study took {wall:.0f} s on this machine ({(wall / 60):.1f} min)."]
-    (args.out / "robustness.md").write_text("\n".join(report) + "\n")
+    write_text(args.out / "robustness.md", "\n".join(report) + "\n")
     print("\n".join(report))
     return 0
 
