@@ -135,11 +135,6 @@ def _publish(name: str, final: Path) -> None:
         _live_temporaries.discard(name)
 
 
-def publish(name: str | Path, final: str | Path) -> None:
-    """Rename a finished temporary file (written by a library that wants a path) onto ``final``."""
-    _publish(str(name), Path(final))
-
-
 class Writer:
     """An open output: ``file`` to write to; :meth:`commit` publishes it, :meth:`abort` drops it.
 

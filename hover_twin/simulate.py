@@ -136,10 +136,11 @@ class ClosedLoop:
         start = time.perf_counter()
         status, message = ExitStatus.COMPLETED, ""
         self.rows = 0  # complete rows of the run, set before observers see them
-        periods = self._compiled_periods if is_compiled(self.controller) else self._python_periods
         if is_compiled(self.controller):
+            periods = self._compiled_periods
             self.ctl_state = self.controller.initial_state()
         else:
+            periods = self._python_periods
             self.controller.reset()
         dt = self.config.rates.control_dt
         try:

@@ -79,6 +79,6 @@ class EventSchedule:
     def due(self, rows: int) -> list[tuple[float, str]]:
         """Events at times before the end of ``rows`` rows (at t < rows dt), each once."""
         horizon = rows * self.dt - 1e-12
-        out = [e for e in self.pending if e[0] < horizon or e[0] == 0.0 and rows > 0]
+        out = [e for e in self.pending if e[0] < horizon]
         self.pending = [e for e in self.pending if e not in out]
         return out

@@ -173,15 +173,7 @@ class HoverEnv(gym.Env):
                 o.item(O_REWARD),
                 False,
                 False,
-                {
-                    "quat_wxyz": o[O_QUAT : O_QUAT + 4],
-                    "omega_B": o[O_OMEGA : O_OMEGA + 3],
-                    "error_angle_deg": o.item(O_ERROR),
-                    "voltage_V": o[O_VOLTAGE : O_VOLTAGE + 4],
-                    "saturation_mask": int(o.item(O_SAT)),
-                    "time_s": o.item(O_TIME),
-                    "status": COMPLETED,
-                },
+                info_of(o),
             )
         return self._step_end(code, o, action)
 
