@@ -3,6 +3,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Speed is measured by scripts/bench.py, never by a test: a property's first example may compile or load
+# numba's cache, and the machine is shared, so no example has a deadline.
+settings.register_profile("no_deadline", deadline=None)
+settings.load_profile("no_deadline")
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:

@@ -216,6 +216,13 @@ class DaskSweep:
                 raise VersionRefused(refused)
         return reports
 
+    def _cancelled(self, span: str, exc: BaseException):
+        """Raise SchedulerLost or WorkersLost for a unit the cluster cancelled."""
+        why = getattr(exc, "msg", "") or getattr(exc, "reason", "") or _one_line(exc)
+        if self.client.status != "running" or "connection" in str(exc).lower():
+            raise SchedulerLost(f"{self.address}: the connection closed")
+        raise WorkersLost(f"{self.address}: the unit of {span} was cancelled by the cluster ({why})")
+
     def execute(
         self,
         specs: Sequence[RunSpec],
@@ -273,13 +280,8 @@ class DaskSweep:
                     if future.status == "cancelled":
                         try:
                             future.result()
-                        except FutureCancelledError as exc:
-                            why = getattr(exc, "msg", "") or getattr(exc, "reason", "") or str(exc)
-                        except Exception as exc:  # pragma: no cover
-                            why = _one_line(exc)
-                        if client.status != "running" or "connection" in str(why).lower():
-                            raise SchedulerLost(f"{self.address}: the connection closed")
-                        raise WorkersLost(f"{self.address}: the unit of {span} was cancelled by the cluster ({why})")
+                        except Exception as exc:  # FutureCancelledError
+                            self._cancelled(span, exc)
                     if future.status == "error":
                         exc = future.exception()
                         if isinstance(exc, ClusterRefused):
@@ -291,6 +293,8 @@ class DaskSweep:
                         future.result()  # the worker's exception, with its traceback
                     try:
                         unit_rows = future.result(timeout=FETCH_TIMEOUT_S)
+                    except FutureCancelledError as exc:  # cancelled after its status was read (the scheduler went meanwhile)
+                        self._cancelled(span, exc)
                     except (OSError, TimeoutError) as exc:  # CommClosedError: the scheduler, or the worker holding the rows, gone
                         self.nthreads()  # SchedulerLost if it is the scheduler
                         fetches[future.key] = fetches.get(future.key, 0) + 1
