@@ -9,8 +9,8 @@ def _compiled_code_cache() -> None:
     numba re-compiles a cached function when its own file changes, not when a function it calls
     (and inlines) changes in another file: after an edit or an upgrade the cache could run old code
     without a word. So the cache lives under NUMBA_CACHE_DIR (or ~/.cache/hover_twin/numba) in a
-    subfolder named by a digest of every module that holds compiled code; any change to them
-    starts a fresh cache.
+    subfolder named by a digest of every module of the package (compiled code is spread over
+    them and reads constants of others); any change starts a fresh cache.
     """
     import hashlib
     import os
@@ -19,10 +19,10 @@ def _compiled_code_cache() -> None:
     import numba
 
     package = Path(__file__).resolve().parent
-    sources = sorted([*package.glob("core/*.py"), *package.glob("controllers/*.py"), package / "quat.py", package / "result.py"])
+    sources = sorted(package.rglob("*.py"))
     digest = hashlib.sha256()
     for path in sources:
-        digest.update(path.name.encode())
+        digest.update(str(path.relative_to(package)).encode())
         digest.update(path.read_bytes())
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "hover_twin", "numba")
     numba.config.CACHE_DIR = os.path.join(base, f"{numba.__version__}-{digest.hexdigest()[:16]}")

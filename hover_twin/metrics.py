@@ -7,9 +7,11 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
+from . import quat
 from .params import RunConfig
-from .result import SimResult
+from .result import COL_QUAT, COL_SAT_MASK, COL_VOLTAGE, SimResult
 
 MAX_ERROR_FROM_S = 4.0  # the paper: "effective tracking ... within 4 seconds"
 RMS_ERROR_FROM_S = 10.0
@@ -33,64 +35,109 @@ class Metrics:
         return asdict(self)
 
 
+# The running figures of one run, in a float array so that one compiled pass over each chunk updates them.
+ACC_MAX_ERR = 0  # max error angle, t >= MAX_ERROR_FROM_S (-inf: no such row yet)
+ACC_MAX_AXIS = 1  # 3: max |Euler error| per axis, t >= MAX_ERROR_FROM_S
+ACC_SUM_SQ = 4  # sum of squared error angles, t >= RMS_ERROR_FROM_S
+ACC_SUM_SQ_AXIS = 5  # 3: the same per axis
+ACC_N_LATE = 8  # rows with t >= RMS_ERROR_FROM_S
+ACC_LAST_OUTSIDE = 9  # period index of the last row outside the settling band (-1: none)
+ACC_V_MIN, ACC_V_MAX = 10, 11
+ACC_SAT_ANY = 12  # rows with any motor at V_max
+ACC_SAT_MOTOR = 13  # 4: rows with motor i at V_max
+ACC_ROWS = 17  # rows seen (the period index after the last)
+ACC_SIZE = 18
+
+_Q, _V = COL_QUAT.start, COL_VOLTAGE.start
+
+
+def initial_accumulator() -> np.ndarray:
+    acc = np.zeros(ACC_SIZE)
+    acc[ACC_MAX_ERR] = acc[ACC_MAX_AXIS] = acc[ACC_MAX_AXIS + 1] = acc[ACC_MAX_AXIS + 2] = -math.inf
+    acc[ACC_LAST_OUTSIDE] = -1.0
+    acc[ACC_V_MIN], acc[ACC_V_MAX] = math.inf, -math.inf
+    return acc
+
+
+@njit(cache=True)
+def accumulate(acc, raw, quat_des_wxyz, first_period, dt):
+    """Update ``acc`` with the rows of one chunk: raw[i] is period first_period + i, at t = k dt."""
+    n = raw.shape[0]
+    for i in range(n):
+        k = first_period + i
+        t = k * dt
+        q, qd = raw[i, _Q : _Q + 4], quat_des_wxyz[i]
+        err = math.degrees(quat.error_angle(q, qd))
+        if err > SETTLE_BAND_DEG:
+            acc[ACC_LAST_OUTSIDE] = k
+        if t >= MAX_ERROR_FROM_S - 1e-12:
+            axis = quat.euler_error(q, qd)
+            acc[ACC_MAX_ERR] = max(acc[ACC_MAX_ERR], err)
+            late = t >= RMS_ERROR_FROM_S - 1e-12
+            if late:
+                acc[ACC_SUM_SQ] += err * err
+                acc[ACC_N_LATE] += 1.0
+            for j in range(3):
+                a = math.degrees(abs(axis[j]))
+                acc[ACC_MAX_AXIS + j] = max(acc[ACC_MAX_AXIS + j], a)
+                if late:
+                    acc[ACC_SUM_SQ_AXIS + j] += a * a
+        for j in range(4):
+            v = raw[i, _V + j]
+            acc[ACC_V_MIN] = min(acc[ACC_V_MIN], v)
+            acc[ACC_V_MAX] = max(acc[ACC_V_MAX], v)
+        mask = int(raw[i, COL_SAT_MASK])
+        if mask:
+            acc[ACC_SAT_ANY] += 1.0
+            for j in range(4):
+                if (mask >> j) & 1:
+                    acc[ACC_SAT_MOTOR + j] += 1.0
+    if n:
+        acc[ACC_ROWS] = first_period + n
+
+
 class MetricsAccumulator:
     """Feed consecutive chunks of one run with :meth:`update`; :meth:`result` gives the figures so far."""
 
     def __init__(self, config: RunConfig):
         self.dt = config.rates.control_dt
-        self.rows = 0
-        self.max_err = -math.inf
-        self.max_axis = np.full(3, -math.inf)
-        self.sum_sq, self.sum_sq_axis, self.n_late = 0.0, np.zeros(3), 0
-        self.last_outside = -1  # index of the last row outside the settling band
-        self.v_min, self.v_max = math.inf, -math.inf
-        self.sat_any, self.sat_motor = 0, np.zeros(4)
+        self.acc = initial_accumulator()
+
+    @property
+    def rows(self) -> int:
+        """Rows seen: the period index after the last one."""
+        return int(self.acc[ACC_ROWS])
 
     def update(self, chunk: SimResult) -> None:
-        if chunk.n == 0:
-            return
-        t = chunk.time_s
-        err = chunk.error_angle_deg
-        axis = np.abs(chunk.euler_error_deg)
-        late, later = t >= MAX_ERROR_FROM_S - 1e-12, t >= RMS_ERROR_FROM_S - 1e-12
-        if late.any():
-            self.max_err = max(self.max_err, float(err[late].max()))
-            self.max_axis = np.maximum(self.max_axis, axis[late].max(axis=0))
-        if later.any():
-            self.sum_sq += float(np.sum(err[later] ** 2))
-            self.sum_sq_axis += np.sum(axis[later] ** 2, axis=0)
-            self.n_late += int(later.sum())
-        outside = np.nonzero(err > SETTLE_BAND_DEG)[0]
-        if outside.size:
-            self.last_outside = chunk.first_period + int(outside[-1])
-        volts = chunk.voltage_V
-        self.v_min = min(self.v_min, float(volts.min()))
-        self.v_max = max(self.v_max, float(volts.max()))
-        sat = chunk.saturated
-        self.sat_any += int(sat.any(axis=1).sum())
-        self.sat_motor += sat.sum(axis=0)
-        self.rows = chunk.first_period + chunk.n
+        if chunk.n:
+            accumulate(self.acc, chunk.raw, np.asarray(chunk.quat_des_wxyz, dtype=np.float64), chunk.first_period, self.dt)
 
     def result(self) -> Metrics:
+        a = self.acc
         n = self.rows
+        n_late = a[ACC_N_LATE]
+        last_outside = int(a[ACC_LAST_OUTSIDE])
         nan, nan3 = math.nan, (math.nan,) * 3
-        if self.last_outside < 0:
+        if last_outside < 0:
             settling = 0.0 if n else nan
-        elif self.last_outside == n - 1:
+        elif last_outside == n - 1:
             settling = nan  # still outside at the end
         else:
-            settling = (self.last_outside + 1) * self.dt
-        has_late = math.isfinite(self.max_err)
+            settling = (last_outside + 1) * self.dt
+        has_late = math.isfinite(a[ACC_MAX_ERR])
+        axis = slice(ACC_MAX_AXIS, ACC_MAX_AXIS + 3)
+        sq_axis = slice(ACC_SUM_SQ_AXIS, ACC_SUM_SQ_AXIS + 3)
+        motors = slice(ACC_SAT_MOTOR, ACC_SAT_MOTOR + 4)
         return Metrics(
-            max_error_deg=self.max_err if has_late else nan,
-            rms_error_deg=math.sqrt(self.sum_sq / self.n_late) if self.n_late else nan,
-            max_axis_error_deg=tuple(float(v) for v in self.max_axis) if has_late else nan3,  # type: ignore[arg-type]
-            rms_axis_error_deg=tuple(float(v) for v in np.sqrt(self.sum_sq_axis / self.n_late)) if self.n_late else nan3,  # type: ignore[arg-type]
+            max_error_deg=float(a[ACC_MAX_ERR]) if has_late else nan,
+            rms_error_deg=math.sqrt(a[ACC_SUM_SQ] / n_late) if n_late else nan,
+            max_axis_error_deg=tuple(float(v) for v in a[axis]) if has_late else nan3,  # type: ignore[arg-type]
+            rms_axis_error_deg=tuple(float(v) for v in np.sqrt(a[sq_axis] / n_late)) if n_late else nan3,  # type: ignore[arg-type]
             settling_time_s=settling,
-            min_voltage_V=self.v_min if n else nan,
-            max_voltage_V=self.v_max if n else nan,
-            saturated_fraction=self.sat_any / n if n else 0.0,
-            saturated_fraction_per_motor=tuple(float(v) for v in (self.sat_motor / n if n else np.zeros(4))),  # type: ignore[arg-type]
+            min_voltage_V=float(a[ACC_V_MIN]) if n else nan,
+            max_voltage_V=float(a[ACC_V_MAX]) if n else nan,
+            saturated_fraction=float(a[ACC_SAT_ANY]) / n if n else 0.0,
+            saturated_fraction_per_motor=tuple(float(v) / n if n else 0.0 for v in a[motors]),  # type: ignore[arg-type]
             duration_s=n * self.dt,
         )
 

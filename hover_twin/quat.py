@@ -3,7 +3,7 @@
 Euler angles are the test bed's gimbal angles, intrinsic Z-Y-X:
 q = q_z(yaw) (x) q_y(pitch) (x) q_x(roll). The scalar functions are compiled (numba): the
 per-period core calls them, and so can Python (tuples or arrays of 4 in, tuples out); the
-``*_array`` variants work on (N, 4) / (N, 3) arrays of recorded results.
+``*_array`` variants apply them row by row to (N, 4) / (N, 3) arrays of recorded results.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, vectorize
 
 
 @njit(cache=True)
@@ -66,56 +66,103 @@ def error(q, q_des) -> tuple[float, float, float, float]:
     )
 
 
+@vectorize(["float64(float64)"], cache=True)
+def wrap_angle(angle_rad):
+    """Wrap to [-pi, pi) (a ufunc: scalars and arrays of any shape, and compiled callers)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def angle(e) -> float:
+    """Rotation angle (rad) of a unit (error) quaternion e: 2 acos|e_s|, computed as
+    2 atan2(|e_v|, |e_s|), which stays accurate near 0 where acos loses half the digits."""
+    return 2.0 * math.atan2(math.sqrt(e[1] * e[1] + e[2] * e[2] + e[3] * e[3]), abs(e[0]))
+
+
+@njit(cache=True)
+def error_angle(q, q_des) -> float:
+    """Rotation angle (rad) of the error quaternion q_des^-1 (x) q."""
+    return angle(error(q, q_des))
+
+
+@njit(cache=True)
+def euler_error(q, q_des) -> tuple[float, float, float]:
+    """Per-axis Z-Y-X Euler error of q against q_des, actual minus desired, wrapped to [-pi, pi)."""
+    r, p, y = to_euler(q[0], q[1], q[2], q[3])
+    rd, pd, yd = to_euler(q_des[0], q_des[1], q_des[2], q_des[3])
+    return wrap_angle(r - rd), wrap_angle(p - pd), wrap_angle(y - yd)
+
+
+# The array forms below apply the scalar functions above row by row (compiled loops), so a
+# recorded result and the per-period core compute every quantity the same way.
+
+
+@njit(cache=True)
+def _from_euler_rows(e, out):
+    for i in range(e.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = from_euler(e[i, 0], e[i, 1], e[i, 2])
+
+
+@njit(cache=True)
+def _to_euler_rows(q, out):
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = to_euler(q[i, 0], q[i, 1], q[i, 2], q[i, 3])
+
+
+@njit(cache=True)
+def _error_rows(q, d, out):
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = error(q[i], d[i])
+
+
+@njit(cache=True)
+def _euler_error_rows(q, d, out):
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = euler_error(q[i], d[i])
+
+
+@njit(cache=True)
+def _angle_deg_rows(e, out):
+    for i in range(e.shape[0]):
+        out[i] = math.degrees(angle(e[i]))
+
+
+def _row_map(kernel, width: int, *arrays: np.ndarray) -> np.ndarray:
+    """``kernel`` over the last-axis rows of the (broadcast) ``arrays``; ``width`` values per row out (0: one scalar)."""
+    parts = [np.asarray(a, dtype=np.float64) for a in arrays]
+    if len({p.shape for p in parts}) > 1:
+        shape = np.broadcast_shapes(*(p.shape for p in parts))
+        parts = [np.ascontiguousarray(np.broadcast_to(p, shape)) for p in parts]
+    lead = parts[0].shape[:-1]
+    rows = [np.ascontiguousarray(p).reshape(-1, p.shape[-1]) if p.ndim != 2 else p for p in parts]
+    out = np.empty((rows[0].shape[0], width) if width else rows[0].shape[0])
+    kernel(*rows, out)
+    return out.reshape(lead + ((width,) if width else ()))
+
+
 def from_euler_array(euler_rad: np.ndarray) -> np.ndarray:
     """(N, 3) Z-Y-X Euler angles [roll, pitch, yaw] in radians -> (N, 4) quat_wxyz."""
-    e = np.asarray(euler_rad, dtype=float)
-    cr, sr = np.cos(0.5 * e[..., 0]), np.sin(0.5 * e[..., 0])
-    cp, sp = np.cos(0.5 * e[..., 1]), np.sin(0.5 * e[..., 1])
-    cy, sy = np.cos(0.5 * e[..., 2]), np.sin(0.5 * e[..., 2])
-    return np.stack(
-        [
-            cy * cp * cr + sy * sp * sr,
-            cy * cp * sr - sy * sp * cr,
-            cy * sp * cr + sy * cp * sr,
-            sy * cp * cr - cy * sp * sr,
-        ],
-        axis=-1,
-    )
+    return _row_map(_from_euler_rows, 4, euler_rad)
 
 
 def to_euler_array(quat_wxyz: np.ndarray) -> np.ndarray:
     """(N, 4) quat_wxyz -> (N, 3) Z-Y-X Euler angles [roll, pitch, yaw] in radians."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
-            np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0)),
-            np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
-        ],
-        axis=-1,
-    )
+    return _row_map(_to_euler_rows, 3, quat_wxyz)
 
 
 def error_array(quat_wxyz: np.ndarray, quat_des_wxyz: np.ndarray) -> np.ndarray:
     """Row-wise error quaternion q_des^-1 (x) q as (N, 4) [e_s, e_v]."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    d = np.asarray(quat_des_wxyz, dtype=float)
-    qs, qv = q[..., :1], q[..., 1:]
-    ds, dv = d[..., :1], d[..., 1:]
-    e_s = np.sum(q * d, axis=-1, keepdims=True)
-    e_v = ds * qv - qs * dv + np.cross(qv, dv)
-    return np.concatenate([e_s, e_v], axis=-1)
+    return _row_map(_error_rows, 4, quat_wxyz, quat_des_wxyz)
+
+
+def euler_error_array(quat_wxyz: np.ndarray, quat_des_wxyz: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`euler_error` as (N, 3) radians."""
+    return _row_map(_euler_error_rows, 3, quat_wxyz, quat_des_wxyz)
 
 
 def angle_deg_array(error_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation angle 2 acos(|e_s|) in degrees of (N, 4) error quaternions."""
-    return np.degrees(2.0 * np.arccos(np.clip(np.abs(error_wxyz[..., 0]), 0.0, 1.0)))
-
-
-def wrap_angle(angle_rad):
-    """Wrap to [-pi, pi)."""
-    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+    """Rotation angle (:func:`angle`) in degrees of (N, 4) error quaternions."""
+    return _row_map(_angle_deg_rows, 0, error_wxyz)
 
 
 def to_xyzw(quat_wxyz: np.ndarray) -> np.ndarray:

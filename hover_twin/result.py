@@ -149,4 +149,4 @@ class SimResult:
     @cached_property
     def euler_error_deg(self) -> np.ndarray:
         """Per-axis Euler error, actual minus desired, wrapped to [-180, 180)."""
-        return np.degrees(quat.wrap_angle(np.radians(self.euler_deg - self.euler_des_deg)))
+        return np.degrees(quat.euler_error_array(self.quat_wxyz, self.quat_des_wxyz))

@@ -28,7 +28,7 @@ from .controllers import make_controller
 from .controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
 from .core import binding, loop
 from .core.inputs import RunInputs, run_inputs
-from .core.mujoco_c import quiet_warnings, warning_message
+from .core.mujoco_c import quiet_engine, warning_message
 from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, new_fault, time_fault
 from .metrics import MetricsAccumulator
 from .params import PlantParams, RateParams, RunConfig
@@ -168,7 +168,7 @@ class ClosedLoop:
         gust, dropout = self.inputs.plant_chunk(k0, k1)
         self.q_des[i0 : i0 + (k1 - k0)] = q_des
         table = self.raw[i0 : i0 + (k1 - k0)]
-        with quiet_warnings():
+        with quiet_engine():
             m = periods(k0, self.q_des[i0 : i0 + (k1 - k0)], noise, gust, dropout, table)
         k = k0 + m
         self.events.extend(self.schedule.due(k))

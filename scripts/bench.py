@@ -5,7 +5,10 @@
 
 Measures, interleaved and repeated on a shared, noisy machine, where other work only ever slows
 a measurement down, so the fastest of the repeats is the least disturbed one:
-  bare        a Python loop of mj_step(model, data) on the twin's own compiled default model
+  bare        a Python loop of mj_step(model, data) on the twin's own compiled default model, with
+              MuJoCo's stage timers as the bindings install them (mjcb_time); the twin's runs switch
+              them off (mujoco_c.quiet_engine), so every ratio is also given against a bare loop
+              with the timers off (*_timers_off): that one is the twin's own overhead
   closed      the default 20 s closed-loop run (physics 1 kHz, control 500 Hz), physics steps / s,
               with the paper's controller and with Quanser's LQR
   ratio       fastest closed / fastest bare (target >= 0.85); ratio_lqr the same for the LQR
@@ -38,9 +41,14 @@ from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
 from hover_twin.simulate import cached_plant, initial_quat, simulate  # noqa: E402
 
 
-def bare_rate(steps: int = 100_000) -> float:
-    """Python loop of single mj_step calls on the default compiled model."""
+def bare_rate(steps: int = 100_000, timers: bool = True) -> float:
+    """Python loop of single mj_step calls on the default compiled model; ``timers=False``: with
+    MuJoCo's stage timers off, as the twin's runs have them (mujoco_c.quiet_engine)."""
+    import contextlib
+
     import mujoco
+
+    from hover_twin.core.mujoco_c import quiet_engine
 
     config = RunConfig()
     model = cached_plant(config.plant, config.rates).model
@@ -50,18 +58,23 @@ def bare_rate(steps: int = 100_000) -> float:
     if model.nu > 4:
         data.ctrl[4:] = 10.0
     step = mujoco.mj_step
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step(model, data)
-    return steps / (time.perf_counter() - t0)
+    with contextlib.nullcontext() if timers else quiet_engine():
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step(model, data)
+        return steps / (time.perf_counter() - t0)
 
 
-def parallel_bare_rate(cores: int, steps: int = 200_000) -> float:
+def _bare_rate_without_timers(steps: int) -> float:
+    return bare_rate(steps, timers=False)
+
+
+def parallel_bare_rate(cores: int, steps: int = 200_000, timers: bool = True) -> float:
     """Sum of the bare rates of ``cores`` processes stepping at the same time (the machine's ceiling
     as it is now, with whatever else runs on it)."""
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     with ctx.Pool(cores) as pool:
-        return float(sum(pool.map(bare_rate, [steps] * cores)))
+        return float(sum(pool.map(bare_rate if timers else _bare_rate_without_timers, [steps] * cores)))
 
 
 def closed_rate(config: RunConfig) -> float:
@@ -73,18 +86,23 @@ def measure_single(repeats: int) -> dict:
     paper, lqr = RunConfig(), RunConfig(controller=ControllerParams("lqr"))
     steps = paper.n_periods * paper.rates.substeps
     simulate(paper), simulate(lqr)  # compile (or load the cache) and build the plant
-    bare, closed, closed_lqr = [], [], []
+    bare, bare_off, closed, closed_lqr = [], [], [], []
     for _ in range(repeats):
         bare.append(bare_rate(steps))
+        bare_off.append(bare_rate(steps, timers=False))
         closed.append(closed_rate(paper))
         closed_lqr.append(closed_rate(lqr))
     model = cached_plant(paper.plant, paper.rates).model
     return {
         "bare_steps_per_s": round(max(bare)),
+        "bare_timers_off_steps_per_s": round(max(bare_off)),
         "closed_loop_steps_per_s": round(max(closed)),
         "closed_loop_lqr_steps_per_s": round(max(closed_lqr)),
         "ratio": round(max(closed) / max(bare), 3),
         "ratio_lqr": round(max(closed_lqr) / max(bare), 3),
+        # against a bare loop with MuJoCo's stage timers off too: the twin's own overhead
+        "ratio_timers_off": round(max(closed) / max(bare_off), 3),
+        "ratio_lqr_timers_off": round(max(closed_lqr) / max(bare_off), 3),
         "ratio_median": round(statistics.median(c / b for c, b in zip(closed, bare)), 3),
         "realtime_factor": round(max(closed) / paper.rates.physics_hz, 1),
         "repeats": repeats,
@@ -100,15 +118,16 @@ def measure_sweep(repeats: int) -> dict:
     specs = plan(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS)
     steps = sum(s.config.n_periods * s.config.rates.substeps for s in specs)
     execute(specs[:4], workers=cores)  # compile or load the batched loop
-    walls, parallel, bares = [], [], []
+    walls, parallel, parallel_off, bares = [], [], [], []
     rows: list[dict] = []
     for _ in range(repeats):
         parallel.append(parallel_bare_rate(cores))
+        parallel_off.append(parallel_bare_rate(cores, timers=False))
         bares.append(bare_rate(200_000))
         t0 = time.perf_counter()
         rows = execute(specs, workers=cores)
         walls.append(time.perf_counter() - t0)
-    wall, par, bare = min(walls), max(parallel), max(bares)
+    wall, par, par_off, bare = min(walls), max(parallel), max(parallel_off), max(bares)
     return {
         "grid_runs": len(specs),
         "completed": sum(not r["diverged"] for r in rows),
@@ -117,6 +136,7 @@ def measure_sweep(repeats: int) -> dict:
         "parallel_bare_steps_per_s": round(par),
         "wall_s": round(wall, 3),
         "ratio_parallel_bare": round(wall / (steps / par), 3),
+        "ratio_parallel_bare_timers_off": round(wall / (steps / par_off), 3),  # the twin's own overhead
         "ratio": round(wall / (steps / (cores * bare)), 3),
         "repeats": repeats,
     }
@@ -145,6 +165,10 @@ def main(argv=None) -> int:
     print(f"closed loop paper: {figures['closed_loop_steps_per_s']:>9,} steps/s ({figures['realtime_factor']}x real time)")
     print(f"closed loop LQR:   {figures['closed_loop_lqr_steps_per_s']:>9,} steps/s")
     print(f"ratio:             {figures['ratio']:.3f}, LQR {figures['ratio_lqr']:.3f} (fastest of {repeats}; target >= 0.85)")
+    print(
+        f"bare, timers off:  {figures['bare_timers_off_steps_per_s']:>9,} steps/s; ratio against it "
+        f"{figures['ratio_timers_off']:.3f}, LQR {figures['ratio_lqr_timers_off']:.3f}"
+    )
     figures.update(measure_start())
     print(f"start: cold {figures['cold_start_s']} s (target <= 15), warm {figures['warm_start_s']} s (target <= 1.5)")
     figures["sweep"] = measure_sweep(1 if args.quick else 3)

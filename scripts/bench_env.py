@@ -81,15 +81,21 @@ def measure_here(repeats: int = 5, num_envs: int = 64, single_steps: int = 20_00
     substeps = env.config.rates.substeps
     cores = os.cpu_count() or 1
     single_rate(env, 100), single_rate(wrapped, 100), vector_rate(envs, 10)  # compile or load the cache
-    bare, single, single_make, parallel, vector = [], [], [], [], []
+    bare, bare_off, single, single_make, parallel, parallel_off, vector = [], [], [], [], [], [], []
     for _ in range(repeats):
         bare.append(bare_rate(2 * single_steps))
+        bare_off.append(bare_rate(2 * single_steps, timers=False))
         single.append(single_rate(env, single_steps))
         single_make.append(single_rate(wrapped, single_steps))
         parallel.append(parallel_bare_rate(cores, 2 * vector_steps * num_envs // cores))
+        parallel_off.append(parallel_bare_rate(cores, 2 * vector_steps * num_envs // cores, timers=False))
         vector.append(vector_rate(envs, vector_steps))
     b, s, sm, p, v = max(bare), max(single), max(single_make), max(parallel), max(vector)
+    b_off, p_off = max(bare_off), max(parallel_off)
     return {
+        # against bare loops with MuJoCo's stage timers off too (the env steps run with them off): the env's own overhead
+        "single_ratio_timers_off": round(s * substeps / b_off, 3),
+        "vector_ratio_timers_off": round(v * substeps / p_off, 3),
         "bare_steps_per_s": round(b),
         "single_steps_per_s": round(s),
         "single_physics_steps_per_s": round(s * substeps),

@@ -13,7 +13,7 @@ and limits. A run that faults stops there with the status and message the single
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import mujoco
@@ -26,7 +26,7 @@ from ..plant import Plant
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from . import binding, loop
 from .inputs import RunInputs
-from .mujoco_c import quiet_warnings, warning_message
+from .mujoco_c import quiet_engine, warning_message
 from .status import EventSchedule, describe, time_fault
 
 DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
@@ -82,15 +82,15 @@ class BatchRun:
         self.ncols = N_STATE_COLS + len(self.names)
         self.params = np.ascontiguousarray(np.stack([c.params for c in ctls]))
         self.states = np.ascontiguousarray(np.stack([c.initial_state() for c in ctls]))
-        # inputs depend on the scenario, the rates, the sensor, the disturbance and the faults only:
-        # runs that share them (a grid with one seed) share one draw
+        # inputs depend on the reference, the rates, the sensor, the disturbance and the faults only
+        # (not on the initial attitude): runs that share them (a grid with one seed) share one draw
         inputs: dict[tuple, tuple] = {}
-        for c in configs:
-            key = (c.scenario, c.rates, c.sensor, c.disturbance, c.faults)
+        keys = [(replace(c.scenario, initial_euler_deg=(0.0, 0.0, 0.0)), c.rates, c.sensor, c.disturbance, c.faults) for c in configs]
+        for c, key in zip(configs, keys):
             if key not in inputs:
                 source = RunInputs(c)
                 inputs[key] = (*source.chunk(0, self.n), *source.plant_chunk(0, self.n), source.gust0)
-        q_des, noise, gust, dropout, gust0 = zip(*(inputs[(c.scenario, c.rates, c.sensor, c.disturbance, c.faults)] for c in configs))
+        q_des, noise, gust, dropout, gust0 = zip(*(inputs[key] for key in keys))
         self.q_des_runs = list(q_des)
         self.q_des = np.ascontiguousarray(np.stack(q_des))  # (nsim, n, 4)
         self.noise = np.ascontiguousarray(np.stack(noise))
@@ -120,7 +120,7 @@ class BatchRun:
         if self.nthread:
             numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:
-            with quiet_warnings():
+            with quiet_engine():
                 self._run(progress, stop)
         finally:
             numba.set_num_threads(previous_threads)

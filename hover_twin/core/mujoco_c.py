@@ -3,8 +3,9 @@
 The ``mujoco`` package's own ``libmujoco`` is loaded into LLVM's symbol table, so compiled code
 calls ``mj_step`` on the very MjModel/MjData the bindings created (``_address``), with no Python
 in between. A warning inside such a call must not call back into Python (a batch runs in threads
-without the GIL): :func:`quiet_warnings` installs a C handler that does nothing for the duration;
-MuJoCo still counts every warning in ``MjData.warning``, and the run reads the counters.
+without the GIL): :func:`quiet_engine` installs a C handler that does nothing for the duration
+(MuJoCo still counts every warning in ``MjData.warning``, and the run reads the counters) and
+switches MuJoCo's stage timers off.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import contextlib
 import ctypes
 import glob
 import os
+import threading
 
 import llvmlite.binding as llvm
 import mujoco
@@ -34,16 +36,41 @@ def _ignore_warning(message):  # the counters in MjData.warning carry the inform
     pass
 
 
+def engine_slots() -> tuple[ctypes.c_void_p, ctypes.c_void_p]:
+    """libmujoco's global warning handler slot and its stage timer slot."""
+    return ctypes.c_void_p.in_dll(_lib, "mju_user_warning"), ctypes.c_void_p.in_dll(_lib, "mjcb_time")
+
+
+_scope_lock = threading.Lock()
+_scope_depth = 0
+_scope_saved: tuple = (None, None)
+
+
 @contextlib.contextmanager
-def quiet_warnings():
-    """MuJoCo warnings are only counted while the block runs (the previous handler is restored)."""
-    slot = ctypes.c_void_p.in_dll(_lib, "mju_user_warning")
-    previous = slot.value
-    slot.value = _ignore_warning.address
+def quiet_engine():
+    """While the block runs, MuJoCo's warnings are only counted and its stage timers are off.
+
+    Warnings: a compiled run has no GIL to call a Python handler with; the counters in
+    MjData.warning carry the information. Timers: the bindings install ``mjcb_time``, so every
+    mj_step reads the clock around each stage for MjData.timer; on this model that costs about a
+    quarter of a step (measured, ``scripts/bench.py``), and no run reads those timers. Nested and
+    concurrent blocks (threads) share one scope: the first saves the two slots, the last puts
+    them back.
+    """
+    global _scope_depth, _scope_saved
+    warn, timer = engine_slots()
+    with _scope_lock:
+        if _scope_depth == 0:
+            _scope_saved = (warn.value, timer.value)
+            warn.value, timer.value = _ignore_warning.address, None
+        _scope_depth += 1
     try:
         yield
     finally:
-        slot.value = previous
+        with _scope_lock:
+            _scope_depth -= 1
+            if _scope_depth == 0:
+                warn.value, timer.value = _scope_saved
 
 
 def warning_counts(data: mujoco.MjData) -> dict[mujoco.mjtWarning, int]:

@@ -22,9 +22,10 @@ physics substeps; there is no second copy of the loop. Around that one call:
 
 :func:`env_periods` advances every active environment by one period in ``prange`` threads, each on
 its own MjData with its own period counter (after autoresets the environments of a vector are at
-different periods). Inside these calls a MuJoCo warning is only counted, as under
-:func:`~hover_twin.core.mujoco_c.quiet_warnings`; the handler slot is switched in compiled code
-(columns P_WARN_SLOT, P_QUIET of the pointers), which saves a context manager per step.
+different periods). Inside these calls a MuJoCo warning is only counted and MuJoCo's stage timers
+are off, as under :func:`~hover_twin.core.mujoco_c.quiet_engine`; the two slots are switched in
+compiled code (columns P_WARN_SLOT, P_QUIET, P_TIME_SLOT of the pointers), which saves a context
+manager per step.
 
 Arrays, one row (or block) per environment i, all float64 ones packed into one buffer ``fw`` and
 the counters with the layout into one int64 array ``iw`` (:class:`Workspace`, :func:`unpack`), so
@@ -54,7 +55,7 @@ import numpy as np
 from numba import carray, njit, prange
 
 from ..controllers.base import OUTPUT_VIRTUAL
-from ..quat import error
+from ..quat import error_angle
 from ..result import COL_SAT_MASK, COL_VOLTAGE
 from . import mujoco_c
 from .loop import (
@@ -88,8 +89,8 @@ O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD, N_OUT = 12, 16, 19
 W_ERROR, W_EFFORT, W_TERMINATION, N_WEIGHTS = 0, 1, 2, 3
 # step outcomes
 ENDED, BAD_ACTION, RUNNING, TERMINATED, TRUNCATED, REFILL = -2, -1, 0, 1, 2, 3
-# pointers: binding.pointers' columns, then MuJoCo's warning handler slot and the quiet handler
-P_WARN_SLOT, P_QUIET, N_ENV_POINTERS = N_POINTERS, N_POINTERS + 1, N_POINTERS + 2
+# pointers: binding.pointers' columns, then MuJoCo's warning handler slot, the quiet handler and the timer slot
+P_WARN_SLOT, P_QUIET, P_TIME_SLOT, N_ENV_POINTERS = N_POINTERS, N_POINTERS + 1, N_POINTERS + 2, N_POINTERS + 3
 
 V0 = COL_VOLTAGE.start
 DEG_PER_RAD = 180.0 / math.pi
@@ -120,11 +121,12 @@ HEADER = H_OFFSETS + len(REGIONS)
 
 
 def env_pointers(plant, data) -> np.ndarray:
-    """:func:`hover_twin.core.binding.pointers` of one environment's MjData, then the warning slot and the quiet handler."""
+    """:func:`hover_twin.core.binding.pointers` of one environment's MjData, then the warning slot, the quiet handler
+    and the timer slot."""
     from .binding import pointers
 
-    slot = ctypes.c_void_p.in_dll(mujoco_c._lib, "mju_user_warning")
-    extra = np.array([ctypes.addressof(slot), mujoco_c._ignore_warning.address], dtype=np.uintp)
+    warn_slot, time_slot = mujoco_c.engine_slots()
+    extra = np.array([ctypes.addressof(warn_slot), mujoco_c._ignore_warning.address, ctypes.addressof(time_slot)], dtype=np.uintp)
     return np.concatenate([pointers(plant, data), extra])
 
 
@@ -198,22 +200,24 @@ def unpack(fw, iw):
 
 
 @njit(cache=True)
-def _swap_handler(pointers, handler):
-    """Put ``handler`` into MuJoCo's warning slot; returns what was there."""
-    slot = carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)
-    previous = slot[0]
-    slot[0] = handler
+def _quiet_engine(pointers):
+    """MuJoCo's warnings only counted and its stage timers off, as under :func:`~hover_twin.core.mujoco_c.quiet_engine`;
+    returns what the two slots held."""
+    warn = carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)
+    timer = carray(_as_pointer(pointers[0, P_TIME_SLOT]), (1,), np.uintp)
+    previous = (warn[0], timer[0])
+    warn[0] = pointers[0, P_QUIET]
+    timer[0] = 0
     return previous
 
 
-# -- one environment, one period -----------------------------------------------------------------
-
-
 @njit(cache=True)
-def error_angle(q, q_des):
-    """Rotation angle (rad) of e = q_des^-1 (x) q: 2 atan2(|e_v|, |e_s|), accurate near 0."""
-    es, e1, e2, e3 = error(q, q_des)
-    return 2.0 * math.atan2(math.sqrt(e1 * e1 + e2 * e2 + e3 * e3), abs(es))
+def _restore_engine(pointers, previous):
+    carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)[0] = previous[0]
+    carray(_as_pointer(pointers[0, P_TIME_SLOT]), (1,), np.uintp)[0] = previous[1]
+
+
+# -- one environment, one period -----------------------------------------------------------------
 
 
 @njit(cache=True)
@@ -319,14 +323,14 @@ def env_period(
 
 @njit(cache=True)
 def step_one(i, fw, iw, pointers, action):
-    """:func:`env_period` of environment i with MuJoCo's warnings only counted (a :class:`~hover_twin.env.HoverEnv` step)."""
+    """:func:`env_period` of environment i under :func:`_quiet_engine` (a :class:`~hover_twin.env.HoverEnv` step)."""
     ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
-    previous = _swap_handler(pointers, pointers[0, P_QUIET])
+    previous = _quiet_engine(pointers)
     code = env_period(
         i, iw[H_KIND], iw[H_OUTPUT], ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
         counters, out, weights, action,
     )  # fmt: skip
-    _swap_handler(pointers, previous)
+    _restore_engine(pointers, previous)
     return code
 
 
@@ -335,14 +339,14 @@ def env_periods(active, fw, iw, pointers, actions, codes):
     """:func:`env_period` of every active environment i with actions[i], in threads; codes[i] its outcome."""
     ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
     kind, output = iw[H_KIND], iw[H_OUTPUT]
-    previous = _swap_handler(pointers, pointers[0, P_QUIET])
+    previous = _quiet_engine(pointers)
     for i in prange(active.shape[0]):
         if active[i]:
             codes[i] = env_period(
                 i, kind, output, ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
                 counters, out, weights, actions[i],
             )  # fmt: skip
-    _swap_handler(pointers, previous)
+    _restore_engine(pointers, previous)
 
 
 @njit(cache=True)

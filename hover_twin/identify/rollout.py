@@ -23,7 +23,7 @@ from scipy.signal import lfilter, savgol_filter
 
 from .. import quat
 from ..core import binding, loop, replay
-from ..core.mujoco_c import quiet_warnings
+from ..core.mujoco_c import quiet_engine
 from ..params import DisturbanceParams, FaultParams, PlantParams, RunConfig
 from ..plant import DEFAULT_MODEL, Plant, build_plant
 from ..result import COL_QUAT
@@ -185,7 +185,7 @@ class Windows:
         qpos0, qvel0, act0 = self.start_states(plant, np.asarray(local).reshape(self.count, N_LOCAL), speed, act)
         sizes = binding.sizes(datas[0])
         self.faults[:] = 0.0
-        with quiet_warnings():
+        with quiet_engine():
             replay.replay_windows(
                 pointers, sizes, plant.model.na, self.run_params, self.run_state, self.starts, qpos0, qvel0, act0,
                 self.voltage_V, self.rows, self.faults, self.done,

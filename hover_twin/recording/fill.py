@@ -2,9 +2,10 @@
 
 Only exact arithmetic happens here (copies, float64 products, float64 -> float32 casts, the same
 operations in the same order as the numpy expressions they replace, so the recorded numbers are
-the same to the bit); every transcendental function (sin, cos, arctan2, ...) stays in numpy,
-whose results compiled code would not always reproduce to the last bit. The loops release the
-GIL (``nogil``): in a worker thread they do not hold up the simulating thread.
+the same to the bit); every transcendental function (sin, cos, arctan2, ...) is computed
+elsewhere, once: the attitude figures by the run's :class:`~hover_twin.result.SimResult`
+(:mod:`hover_twin.quat`), the rotor angles' sines by numpy. The loops release the GIL
+(``nogil``): in a worker thread they do not hold up the simulating thread.
 """
 
 from __future__ import annotations

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from ..metrics import compute
+from .. import quat
+from ..metrics import Metrics, compute
 from ..output import OutputError, atomic_path
 from ..result import ExitStatus, SimResult
 from .plan import RunSpec
@@ -19,17 +21,33 @@ CONVERGED_DEG = 5.0
 
 def tail_error_deg(result) -> float:
     """Max error angle over the last quarter of the run (nan if it has no rows)."""
-    n = result.n
-    tail = result.error_angle_deg[int((1 - TAIL_FRACTION) * n) :] if n else np.empty(0)
+    start = int((1 - TAIL_FRACTION) * result.n)
+    tail = quat.angle_deg_array(quat.error_array(result.quat_wxyz[start:], result.quat_des_wxyz[start:]))
     return float(np.max(tail)) if tail.size else float("nan")
 
 
-def converged(result) -> bool:
-    """Completed, and the error angle stayed below CONVERGED_DEG over the last quarter of the run."""
-    return result.status is ExitStatus.COMPLETED and result.n > 0 and tail_error_deg(result) < CONVERGED_DEG
+def converged(result, tail_deg: float | None = None) -> bool:
+    """Completed, and the error angle stayed below CONVERGED_DEG over the last quarter of the run
+    (``tail_deg``: its :func:`tail_error_deg`, when known)."""
+    if result.status is not ExitStatus.COMPLETED or result.n == 0:
+        return False
+    return (tail_error_deg(result) if tail_deg is None else tail_deg) < CONVERGED_DEG
 
 
-# The one schema: (name, Arrow type, value from the run's spec s, result r and metrics m)
+@dataclass(frozen=True)
+class RowMetrics(Metrics):
+    """A run's metrics and the figures of its last quarter, from its full table."""
+
+    tail_max_error_deg: float
+    converged: bool
+
+    @classmethod
+    def of(cls, result: SimResult) -> "RowMetrics":
+        tail = tail_error_deg(result)
+        return cls(**compute(result).as_dict(), tail_max_error_deg=tail, converged=converged(result, tail))
+
+
+# The one schema: (name, Arrow type, value from the run's spec s, result r and RowMetrics m)
 COLUMNS: tuple[tuple[str, str, Callable], ...] = (
     ("run", "int64", lambda s, r, m: s.index),
     ("scenario", "string", lambda s, r, m: s.scenario),
@@ -64,8 +82,8 @@ COLUMNS: tuple[tuple[str, str, Callable], ...] = (
     ("rms_pitch_error_deg", "float64", lambda s, r, m: m.rms_axis_error_deg[1]),
     ("rms_yaw_error_deg", "float64", lambda s, r, m: m.rms_axis_error_deg[2]),
     ("settling_time_s", "float64", lambda s, r, m: m.settling_time_s),
-    ("converged", "bool_", lambda s, r, m: converged(r)),
-    ("tail_max_error_deg", "float64", lambda s, r, m: tail_error_deg(r)),
+    ("converged", "bool_", lambda s, r, m: m.converged),
+    ("tail_max_error_deg", "float64", lambda s, r, m: m.tail_max_error_deg),
     ("min_voltage_V", "float64", lambda s, r, m: m.min_voltage_V),
     ("max_voltage_V", "float64", lambda s, r, m: m.max_voltage_V),
     ("saturated_fraction", "float64", lambda s, r, m: m.saturated_fraction),
@@ -92,7 +110,7 @@ def arrow_schema(vary: tuple[Axis, ...] = ()):
 
 def result_row(spec: RunSpec, result: SimResult, vary: tuple[Axis, ...] = ()) -> dict:
     """The row of one finished run, in column order."""
-    m = compute(result)
+    m = RowMetrics.of(result)
     return {name: value(spec, result, m) for name, _, value in all_columns(vary)}
 
 
