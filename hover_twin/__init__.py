@@ -28,4 +28,25 @@ def _compiled_code_cache() -> None:
     numba.config.CACHE_DIR = os.path.join(base, f"{numba.__version__}-{digest.hexdigest()[:16]}")
 
 
+def _cache_writes_may_fail() -> None:
+    """A cache file that cannot be written (a full disk, a file size limit, a read-only folder)
+    costs only the cache: the compiled function runs anyway, as numba already has it on Windows
+    (its guard against spurious I/O errors around a save, widened here to every OSError).
+    Without this, the first run on a full disk ended in numba's traceback."""
+    import contextlib
+
+    from numba.core import caching
+
+    @contextlib.contextmanager
+    def ignore_failed_save(self):
+        try:
+            yield
+        except OSError:
+            pass
+
+    if hasattr(caching.Cache, "_guard_against_spurious_io_errors"):
+        caching.Cache._guard_against_spurious_io_errors = ignore_failed_save
+
+
 _compiled_code_cache()
+_cache_writes_may_fail()

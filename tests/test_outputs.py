@@ -26,7 +26,7 @@ def hover(*args, limit_bytes=None, **kwargs):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails with EFBIG instead of killing
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = kwargs.pop("env", None) or {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
         [sys.executable, "-m", "hover_twin", *args],
         env=env,
@@ -224,3 +224,13 @@ def test_sweep_rows_to_stdout_and_to_a_fifo(tmp_path):
     assert code == 0, err
     assert len(got[0].splitlines()) == 3 and stat.S_ISFIFO(os.stat(fifo).st_mode)
     assert [p.name for p in tmp_path.iterdir()] == ["rows"]
+
+
+def test_a_compile_cache_that_cannot_be_written_costs_only_the_cache(tmp_path):
+    """The first run after an install compiles and writes numba's cache: on a full disk the run
+    still completes (uncached), without numba's traceback."""
+    cache = tmp_path / "cache"
+    proc = hover("run", "--duration", "0.2", limit_bytes=4_000, env={**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(cache)})
+    code, out, err = finish(proc, timeout=300)
+    assert code == 0, err
+    assert "status                                      completed" in out and "Traceback" not in err

@@ -113,7 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             except RecordingError as exc:
                 raise UsageError(str(exc)) from None
             observers.append(recorder)
-        result = simulate(config, plant=plant, on_chunk=observers)
+        result = simulate(config, plant=plant, on_chunk=observers, chunk_periods=recorder.chunk_periods if recorder is not None else None)
         if recorder is not None:
             recorder.finish(result)  # the rest of the rows, the events, the summary
     if failure.error is not None and result.status is not ExitStatus.OUTPUT_ERROR:  # failed as the file was closed

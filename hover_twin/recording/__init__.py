@@ -97,7 +97,7 @@ Python use::
 or live, as a chunk observer of :func:`~hover_twin.simulate.simulate`::
 
     with open_recording(config, rrd="run.rrd", connect=DEFAULT_GRPC_URL) as sink:
-        result = simulate(config, on_chunk=sink)
+        result = simulate(config, on_chunk=sink, chunk_periods=sink.chunk_periods)
         sink.finish(result)
 
 Bulk data goes out column-wise only: per batch, one Arrow record batch holding every per-period

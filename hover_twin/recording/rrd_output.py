@@ -3,9 +3,9 @@
 Rerun's file sink writes wherever it is pointed and, on a failed write, only logs (the file is
 then silently truncated, or the sink hangs, holding the GIL, where no signal gets through). So
 Rerun writes into a private FIFO, which a thread of ours always drains at once (Rerun never
-blocks), and a second thread writes the bytes to the real output through
-:class:`hover_twin.files.Writer`: a regular file through a temporary name and a rename, a
-symlink's target, a FIFO, a device. A failed write (no space left, an I/O error) is caught there:
+blocks) into the real output through :class:`hover_twin.files.Writer`: a regular file (or a
+symlink's target) through a temporary name and a rename, the bytes moved by splice(2); a FIFO or
+a device, which may block, through a queue and a second thread that writes. A failed write (no space left, an I/O error) is caught there:
 the temporary file is dropped and :meth:`RrdOutput.close` raises the
 :class:`~hover_twin.files.WriteFailed` that names the flag, the path and the OS error. An output
 that does not take the bytes (a FIFO nobody reads) holds at most MAX_BACKLOG_BYTES in memory.
@@ -14,6 +14,7 @@ that does not take the bytes (a FIFO nobody reads) holds at most MAX_BACKLOG_BYT
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import queue
 import shutil
@@ -41,17 +42,62 @@ class RrdOutput:
         self._writer: Writer | None = None
         self._chunks: queue.Queue = queue.Queue()
         self._backlog = 0
-        self._drain = threading.Thread(target=self._read, name="hover-twin rrd drain", daemon=True)
-        self._write = threading.Thread(target=self._relay, name="hover-twin rrd writer", daemon=True)
-        self._drain.start()
-        self._write.start()
+        # a regular file never blocks for long: one thread moves the bytes into it in the kernel;
+        # a stream (a FIFO, a device) may block: the drain queues, a second thread writes
+        self._threads = [threading.Thread(target=self._copy_to_file, name="hover-twin rrd file", daemon=True)]
+        if target.streamed:
+            self._threads = [
+                threading.Thread(target=self._read, name="hover-twin rrd drain", daemon=True),
+                threading.Thread(target=self._relay, name="hover-twin rrd writer", daemon=True),
+            ]
+        for thread in self._threads:
+            thread.start()
+
+    def _open_fifo(self):
+        source = open(self.fifo, "rb", buffering=0)  # returns once Rerun opens the FIFO
+        with contextlib.suppress(OSError, AttributeError):  # Linux only; the default 64 KB works too
+            import fcntl
+
+            fcntl.fcntl(source.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        return source
+
+    def _copy_to_file(self) -> None:
+        """FIFO -> a regular file's temporary, by splice(2) where it works (no copies through
+        Python), by read and write otherwise; after a failed write the rest is drained unread."""
+        with self._open_fifo() as source:
+            fd = source.fileno()
+            try:
+                self._writer = Writer(self.target, binary=True)
+            except WriteFailed as exc:
+                self.error = exc
+            spliced = hasattr(os, "splice")
+            while self.error is None:
+                try:
+                    if spliced:
+                        try:
+                            n = os.splice(fd, self._writer.file.fileno(), CHUNK_BYTES)
+                        except OSError as exc:
+                            if exc.errno != errno.EINVAL or self.bytes:
+                                raise
+                            spliced = False  # a file system that does not splice
+                            continue
+                    else:
+                        data = os.read(fd, CHUNK_BYTES)
+                        self._writer.write(data)
+                        n = len(data)
+                except (OSError, WriteFailed) as exc:
+                    self.error = exc if isinstance(exc, WriteFailed) else self.target.failed(exc)
+                    self._writer.abort()
+                    break
+                if not n:
+                    return
+                self.bytes += n
+            with contextlib.suppress(OSError):  # Rerun must never block on the FIFO
+                while os.read(fd, CHUNK_BYTES):
+                    pass
 
     def _read(self) -> None:
-        with open(self.fifo, "rb", buffering=0) as source:  # returns once Rerun opens the FIFO
-            with contextlib.suppress(OSError, AttributeError):  # Linux only; the default 64 KB works too
-                import fcntl
-
-                fcntl.fcntl(source.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        with self._open_fifo() as source:
             while True:
                 data = source.read(CHUNK_BYTES)
                 if not data:
@@ -85,9 +131,9 @@ class RrdOutput:
     def close(self, keep: bool = True) -> None:
         """Wait for the relay (Rerun has closed the FIFO); publish the file, or drop it (``keep=False``
         or a failed write). Raises WriteFailed for a write that failed."""
-        self._drain.join(CLOSE_TIMEOUT_S)
-        self._write.join(CLOSE_TIMEOUT_S)
-        stuck = self._drain.is_alive() or self._write.is_alive()
+        for thread in self._threads:
+            thread.join(CLOSE_TIMEOUT_S)
+        stuck = any(thread.is_alive() for thread in self._threads)
         try:
             if self._writer is not None:
                 if stuck or self.error is not None or not keep:

@@ -192,7 +192,7 @@ def record_run(config: RunConfig, *, plant=None, **sinks) -> SimResult:
     from ..simulate import simulate
 
     with open_recording(config, plant=plant, **sinks) as sink:
-        result = simulate(config, plant=plant, on_chunk=sink)
+        result = simulate(config, plant=plant, on_chunk=sink, chunk_periods=sink.chunk_periods)
         sink.finish(result)
     return result
 
