@@ -59,7 +59,7 @@ def initial_accumulator() -> np.ndarray:
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # a sweep makes rows beside the simulating thread
 def accumulate(acc, raw, quat_des_wxyz, first_period, dt):
     """Update ``acc`` with the rows of one chunk: raw[i] is period first_period + i, at t = k dt."""
     n = raw.shape[0]

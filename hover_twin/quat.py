@@ -94,34 +94,35 @@ def euler_error(q, q_des) -> tuple[float, float, float]:
 
 
 # The array forms below apply the scalar functions above row by row (compiled loops), so a
-# recorded result and the per-period core compute every quantity the same way.
+# recorded result and the per-period core compute every quantity the same way. The loops release
+# the GIL: a sweep's rows or a recording's columns are made beside a simulating thread.
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _from_euler_rows(e, out):
     for i in range(e.shape[0]):
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = from_euler(e[i, 0], e[i, 1], e[i, 2])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _to_euler_rows(q, out):
     for i in range(q.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = to_euler(q[i, 0], q[i, 1], q[i, 2], q[i, 3])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _error_rows(q, d, out):
     for i in range(q.shape[0]):
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = error(q[i], d[i])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _euler_error_rows(q, d, out):
     for i in range(q.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = euler_error(q[i], d[i])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _angle_deg_rows(e, out):
     for i in range(e.shape[0]):
         out[i] = math.degrees(angle(e[i]))

@@ -103,7 +103,7 @@ class ClosedLoop:
         self.q_des = np.empty((rows, 4))
         self.inputs = RunInputs(config)
         self.metrics = None if self.keep else MetricsAccumulator(config)
-        self.in_flight = None  # kept for observers of older versions: chunks are never split now
+        self.work = np.zeros(loop.scratch_size(self.raw.shape[1]))
         self.sat_seen = False
         self.table_start = 0  # run index of raw[0]
         self.events: list[tuple[float, str]] = []
@@ -201,7 +201,7 @@ class ClosedLoop:
         ctl = self.controller
         return loop.run_periods(
             ctl.kind, ctl.output, ctl.params, self.ctl_state, self.pointers, self.sizes, self.run_params, self.run_state,
-            k0, q_des, noise, gust, dropout, table, self.fault,
+            k0, q_des, noise, gust, dropout, table, self.fault, self.work,
         )  # fmt: skip
 
     def _python_periods(self, k0, q_des, noise, gust, dropout, table) -> int:

@@ -275,7 +275,7 @@ def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error
     assert r.status is ExitStatus.COMPLETED and r.first_period + r.n == config.n_periods
     # memory: one second of rows whatever the duration, and nothing that grows with it
     assert set(table_rows) == {500} and loop.q_des.shape[0] == 500 and r.raw.shape[0] <= 500
-    assert len(r.events) <= 2 and loop.in_flight is None
+    assert len(r.events) <= 2
     assert max(norms) < 1e-12
     assert max(worst_late) < 2.0  # measured 1.06 deg over an hour
     assert compute(r).duration_s == pytest.approx(120.0)

@@ -107,6 +107,7 @@ class BatchRun:
         self.run_states = np.stack([binding.initial_run_state(c, g, width) for c, g in zip(configs, gust0)])
         self.schedules = [EventSchedule(c) for c in configs]
         self.faults = np.zeros((self.nsim, loop.N_FAULT))
+        self.work = np.zeros((self.nsim, loop.scratch_size(self.ncols)))
         self.status = [_RunState() for _ in configs]
         self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
@@ -142,7 +143,7 @@ class BatchRun:
             k1 = min(k0 + chunk, self.n)
             loop.run_batch_periods(
                 self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.run_params, self.run_states,
-                self.q_des, self.noise, self.gust_normals, self.dropout, self.raw, self.faults, active, k0, k1, done,
+                self.q_des, self.noise, self.gust_normals, self.dropout, self.raw, self.faults, self.work, active, k0, k1, done,
             )  # fmt: skip
             for i in np.nonzero(active)[0].tolist():
                 st = self.status[i]

@@ -191,11 +191,17 @@ def first_torque(k_run, run_params, run_state, torque):
         torque_B(dist, step, step * run_params[R_PHYSICS_DT], run_state[S_GUST : S_GUST + 3], torque)
 
 
+def scratch_size(columns: int) -> int:
+    """Length of :func:`run_periods`' ``work`` for a table of ``columns`` columns."""
+    return 4 + 4 + N_U + 4 + 3 + (columns - COL_INTERNALS)
+
+
 @njit(cache=True, nogil=True)  # the GIL is free while a run computes: recording and output threads go on
-def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params, run_state, k0, q_des, noise, gust_normals, dropout, rows, fault):
+def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params, run_state, k0, q_des, noise, gust_normals, dropout, rows, fault, work):
     """Advance one run over len(q_des) periods from period k0; returns how many rows are complete
     (``fault`` says why fewer). ``gust_normals`` has substeps rows per period (or none), ``dropout``
-    one uniform per period (or none)."""
+    one uniform per period (or none). ``work``: the caller's scratch (:func:`scratch_size` values),
+    so that a call allocates nothing (the env calls it once per step); zeroed here."""
     qpos = carray(_as_pointer(pointers[P_QPOS]), (sizes[Z_NQ],), np.float64)
     qvel = carray(_as_pointer(pointers[P_QVEL]), (sizes[Z_NV],), np.float64)
     ctrl = carray(_as_pointer(pointers[P_CTRL]), (sizes[Z_NU],), np.float64)
@@ -206,12 +212,9 @@ def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params
     substeps = int(run_params[R_SUBSTEPS])
     omega_max_sq, norm_tol = run_params[R_OMEGA_MAX_SQ], run_params[R_NORM_TOL]
     bias, vmax = run_params[R_BIAS], run_params[R_VMAX]
-    cmd = np.zeros(4)
-    internals = np.zeros(rows.shape[1] - COL_INTERNALS)
-    voltage_V = np.empty(4)
-    u = np.empty(N_U)
-    scratch = np.empty(4)
-    torque = np.zeros(3)
+    work[:] = 0.0
+    cmd, voltage_V, u, scratch, torque = work[0:4], work[4:8], work[8 : 8 + N_U], work[8 + N_U : 12 + N_U], work[12 + N_U : 15 + N_U]
+    internals = work[15 + N_U : 15 + N_U + rows.shape[1] - COL_INTERNALS]
     gusty = gust_normals.shape[0] > 0
     for k in range(q_des.shape[0]):
         k_run = k0 + k
@@ -236,7 +239,7 @@ def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params
 @njit(cache=True, parallel=True, nogil=True)
 def run_batch_periods(
     kind, output, ctl_params, ctl_states, pointers, sizes, run_params, run_states, q_des, noise, gust_normals, dropout,
-    rows, faults, active, k0, k1, done,
+    rows, faults, work, active, k0, k1, done,
 ):  # fmt: skip
     """Periods k0..k1-1 of every active run i (row i of each array); ``done[i]`` = rows complete after the call."""
     substeps = int(run_params[0, R_SUBSTEPS])
@@ -247,6 +250,6 @@ def run_batch_periods(
         drops = dropout[i, k0:k1] if dropout.shape[1] > 0 else dropout[i]
         m = run_periods(
             kind, output, ctl_params[i], ctl_states[i], pointers[i], sizes, run_params[i], run_states[i], k0,
-            q_des[i, k0:k1], noise[i, k0:k1], gusts, drops, rows[i, k0:k1], faults[i],
+            q_des[i, k0:k1], noise[i, k0:k1], gusts, drops, rows[i, k0:k1], faults[i], work[i],
         )  # fmt: skip
         done[i] = k0 + m

@@ -44,6 +44,7 @@ array argument, a step's whole Python budget a few us):
   omega_B, the error angle (deg), the applied voltages and saturation mask of the period just run,
   the time of the observation; the reward of the step.
 - ``weights``: W_ERROR (per rad^2), W_EFFORT (per V^2), W_TERMINATION (per period left).
+- ``work``: each environment's scratch for :func:`~hover_twin.core.loop.run_periods` (a step allocates nothing).
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ from .loop import (
     _as_pointer,
     check_state,
     run_periods,
+    scratch_size,
     sense,
 )
 
@@ -111,11 +113,12 @@ REGIONS = (
     "rows",
     "out",
     "weights",
+    "work",
 )
-R_CTL, R_CMDS, R_RP, R_RS, R_FAULTS, R_QDES, R_QRATE, R_NOISE, R_GUSTS, R_DROPOUT, R_ROWS, R_OUT, R_WEIGHTS = range(len(REGIONS))
+R_CTL, R_CMDS, R_RP, R_RS, R_FAULTS, R_QDES, R_QRATE, R_NOISE, R_GUSTS, R_DROPOUT, R_ROWS, R_OUT, R_WEIGHTS, R_WORK = range(len(REGIONS))
 # iw: the header (kind, output, sizes, binding.sizes, the offset of each region in fw), then the counters
-H_KIND, H_OUTPUT, H_NUM, H_CHUNK, H_ROWS, H_COLS, H_GUSTS, H_DROPOUT, H_STATE, H_PARAMS, H_CTL = range(11)
-H_SIZES = 11
+H_KIND, H_OUTPUT, H_NUM, H_CHUNK, H_ROWS, H_COLS, H_GUSTS, H_DROPOUT, H_STATE, H_PARAMS, H_CTL, H_WORK = range(12)
+H_SIZES = 12
 H_OFFSETS = H_SIZES + N_SIZES
 HEADER = H_OFFSETS + len(REGIONS)
 
@@ -146,6 +149,7 @@ def region_shapes(num, chunk, substeps, gusty, dropouts, state_width, columns, r
         "rows": (num, rows_kept, columns),
         "out": (num, N_OUT),
         "weights": (N_WEIGHTS,),
+        "work": (num, scratch_size(columns)),
     }
 
 
@@ -162,6 +166,7 @@ class Workspace:
         iw[H_ROWS], iw[H_COLS] = shapes["rows"][1:]
         iw[H_GUSTS], iw[H_DROPOUT] = shapes["gusts"][1], shapes["dropout"][1]
         iw[H_STATE], iw[H_PARAMS], iw[H_CTL] = shapes["run_states"][1], shapes["run_params"][1], shapes["ctl_params"][0]
+        iw[H_WORK] = shapes["work"][1]
         iw[H_SIZES:H_OFFSETS] = sizes
         iw[H_OFFSETS:HEADER] = offsets
         self.views = {name: self.fw[o : o + c].reshape(shapes[name]) for name, o, c in zip(REGIONS, offsets, counts)}
@@ -194,9 +199,10 @@ def unpack(fw, iw):
     rows = _region(base, o[R_ROWS], (num, iw[H_ROWS], iw[H_COLS]))
     out = _region(base, o[R_OUT], (num, N_OUT))
     weights = _region(base, o[R_WEIGHTS], (N_WEIGHTS,))
+    work = _region(base, o[R_WORK], (num, iw[H_WORK]))
     sizes = iw[H_SIZES:H_OFFSETS]
     counters = carray(_as_pointer(iw.ctypes.data + 8 * HEADER), (num, N_COUNTERS), np.int64)
-    return ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters
+    return ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters
 
 
 @njit(cache=True)
@@ -254,7 +260,7 @@ def observe(i, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dr
 @njit(cache=True)
 def env_period(
     i, kind, output, ctl_params, cmds, pointers, sizes, run_params, run_states, faults, q_des, q_rate, noise, gusts, dropout,
-    rows, counters, out, weights, action,
+    rows, counters, out, weights, work, action,
 ):  # fmt: skip
     """One period of environment i with ``action`` as the command; returns RUNNING, REFILL, TERMINATED,
     TRUNCATED, or, without running anything, BAD_ACTION (not ``width`` values) or ENDED (no episode)."""
@@ -275,7 +281,7 @@ def env_period(
     gust = g[j * substeps : (j + 1) * substeps] if g.shape[0] > 0 else g
     m = run_periods(
         kind, output, ctl_params, cmd, pointers[i], sizes, rp, rs, k, q_des[i, j : j + 1], noise[i, j : j + 1], gust,
-        dropout[i, j : j + 1], rows[i, r : r + 1], fault,
+        dropout[i, j : j + 1], rows[i, r : r + 1], fault, work[i],
     )  # fmt: skip
     w_error, w_effort, w_termination = weights[W_ERROR], weights[W_EFFORT], weights[W_TERMINATION]
     if m == 0:  # the command was refused (non-finite or absurd): the period did not run, the state is that of period k
@@ -324,11 +330,11 @@ def env_period(
 @njit(cache=True)
 def step_one(i, fw, iw, pointers, action):
     """:func:`env_period` of environment i under :func:`_quiet_engine` (a :class:`~hover_twin.env.HoverEnv` step)."""
-    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
     previous = _quiet_engine(pointers)
     code = env_period(
         i, iw[H_KIND], iw[H_OUTPUT], ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
-        counters, out, weights, action,
+        counters, out, weights, work, action,
     )  # fmt: skip
     _restore_engine(pointers, previous)
     return code
@@ -337,14 +343,14 @@ def step_one(i, fw, iw, pointers, action):
 @njit(cache=True, parallel=True, nogil=True)
 def env_periods(active, fw, iw, pointers, actions, codes):
     """:func:`env_period` of every active environment i with actions[i], in threads; codes[i] its outcome."""
-    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
     kind, output = iw[H_KIND], iw[H_OUTPUT]
     previous = _quiet_engine(pointers)
     for i in prange(active.shape[0]):
         if active[i]:
             codes[i] = env_period(
                 i, kind, output, ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
-                counters, out, weights, actions[i],
+                counters, out, weights, work, actions[i],
             )  # fmt: skip
     _restore_engine(pointers, previous)
 
@@ -352,5 +358,5 @@ def env_periods(active, fw, iw, pointers, actions, codes):
 @njit(cache=True)
 def observe_one(i, fw, iw, pointers):
     """:func:`observe` of environment i (after its reset)."""
-    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, sizes, counters = unpack(fw, iw)
+    ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
     observe(i, pointers, sizes, rp, rs, q_des, q_rate, noise, dropout, counters, out)
