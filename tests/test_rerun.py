@@ -22,7 +22,7 @@ from rerun.chunk import RrdReader
 from hover_twin import __version__, cli, quat, recording
 from hover_twin.config import to_toml
 from hover_twin.metrics import compute
-from hover_twin.params import RunConfig, ScenarioParams
+from hover_twin.params import DisturbanceParams, RunConfig, ScenarioParams
 from hover_twin.plant import ROTOR_SPIN_SIGNS
 from hover_twin.recording import transport
 from hover_twin.result import ExitStatus
@@ -251,6 +251,31 @@ def test_limit_event_is_logged_when_a_motor_saturates(tmp_path):
     assert result.saturated.any()
     texts = _texts(Recording(tmp_path / "sat.rrd"))
     assert any("V_max" in t for t in texts), texts
+
+
+def _view_names(path: Path) -> set[str]:
+    reader = RrdReader(path)
+    names = set()
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in batch.schema.names:
+            names |= {v[0] if isinstance(v, list) else v for v in batch.column("ViewBlueprint:display_name").to_pylist() if v}
+    return names
+
+
+def test_a_disturbance_is_a_series_at_the_control_rate_with_its_own_view(tmp_path, default_recording, default_rrd):
+    d = DisturbanceParams(torque_body=(0.0, 0.0, 0.02), torque_start=0.5, sinusoid_amplitude=(0.01, 0.0, 0.0), sinusoid_frequency=3.0)
+    config = dataclasses.replace(SHORT, disturbance=d)
+    result = recording.record_run(config, rrd=tmp_path / "dist.rrd")
+    r = Recording(tmp_path / "dist.rrd")
+    np.testing.assert_array_equal(r.times_ns(recording.DISTURBANCE, "Scalars:scalars"), _time_ns(np.arange(result.n), SHORT.rates.control_dt))
+    torque = r.values(recording.DISTURBANCE, "Scalars:scalars", 3)
+    np.testing.assert_array_equal(torque, result.disturbance_torque_B)
+    assert np.ptp(torque[:, 0]) > 0.015 and torque[0, 2] == 0.0 and torque[-1, 2] == pytest.approx(0.02)
+    assert "External torque on the frame, body axes [N m]" in _view_names(tmp_path / "dist.rrd")
+    # a run without one has neither the entity nor the view
+    assert recording.DISTURBANCE not in default_recording.entities()
+    assert not any(name.startswith("External torque") for name in _view_names(default_rrd))
 
 
 # ---------------------------------------------------------------------------------------------

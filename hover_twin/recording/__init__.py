@@ -60,6 +60,8 @@ entity                   series (in this order)                                 
 ``controller/eta``       eta1, eta2, eta3 (filter state, eqs. 17-18)                 1
 ``controller/e_f``       ef1, ef2, ef3 (filtered error, eq. 19)                      1
 ``rotors/speed``         rotor 1..4 speed relative to the frame about z_B            rad/s
+``disturbance/torque_B`` tau_x, tau_y, tau_z: the external torque on the frame in    N m
+                         body axes at t_k (only for a run with a [disturbance])
 ``events``               TextLog: "a motor reached V_max", the exit status           -
 =======================  ==========================================================  =========
 
@@ -124,6 +126,7 @@ from .layout import (
     AXES,
     CONTROLLER,
     DESIRED,
+    DISTURBANCE,
     ERROR_ANGLE,
     ERROR_EV,
     EVENTS,
@@ -190,6 +193,7 @@ __all__ = [
     "DEFAULT_GRPC_URL",
     "DEFAULT_LATENCY_S",
     "DESIRED",
+    "DISTURBANCE",
     "ERROR_ANGLE",
     "ERROR_EV",
     "EVENTS",

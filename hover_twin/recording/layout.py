@@ -35,6 +35,7 @@ ERROR_EV = "error/e_v"
 VOLTAGE = "voltage/V"
 VOLTAGE_REF = "voltage/reference"
 ROTOR_SPEED = "rotors/speed"
+DISTURBANCE = "disturbance/torque_B"  # only for runs with a [disturbance]
 CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}
 META_CONFIG = "metadata/config"
 META_PARAMETERS = "metadata/parameters"
@@ -64,11 +65,14 @@ def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
     for prefix, entity in CONTROLLER.items():
         label = "e_f" if prefix == "ef" else prefix
         style(entity, [f"{label}{i}" for i in (1, 2, 3)], TRIPLE)
+    if config.disturbance.active:
+        style(DISTURBANCE, ["tau_x (roll)", "tau_y (pitch)", "tau_z (yaw)"], TRIPLE)
     return styles
 
 
-def blueprint(active_tab: int | str = 0) -> rrb.Blueprint:
-    """The default layout: the 3D test bed large, the time series in tabs beside it."""
+def blueprint(active_tab: int | str = 0, disturbance: bool = False) -> rrb.Blueprint:
+    """The default layout: the 3D test bed large, the time series in tabs beside it (with a
+    ``disturbance`` tab for runs that have one)."""
 
     def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(origin=origin, name=f"{name} [{unit}]" if unit else name, plot_legend=rrb.PlotLegend(visible=True))
@@ -103,7 +107,10 @@ def blueprint(active_tab: int | str = 0) -> rrb.Blueprint:
         eye_controls=rrb.EyeControls3D(position=(0.55, -0.75, 0.85), look_target=(0.0, 0.0, 0.45), eye_up=(0.0, 0.0, 1.0)),
     )
     left = rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[5, 1])
-    tabs = rrb.Tabs(attitude, error, voltages, controller, info, active_tab=active_tab)
+    panels = [attitude, error, voltages, controller]
+    if disturbance:
+        panels.append(rrb.Vertical(plot(DISTURBANCE, "External torque on the frame, body axes", "N m"), name="Disturbance"))
+    tabs = rrb.Tabs(*panels, info, active_tab=active_tab)
     return rrb.Blueprint(
         rrb.Horizontal(left, tabs, column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"),

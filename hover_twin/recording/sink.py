@@ -28,7 +28,7 @@ import rerun as rr
 
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
-from ..result import COL_CONTROLLER, COL_QUAT, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
+from ..result import COL_CONTROLLER, COL_DISTURBANCE, COL_QUAT, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
 from ..signals import interrupts_deferred
 from . import columns as col
 from . import fill
@@ -38,6 +38,7 @@ from .layout import (
     AXES,
     CONTROLLER,
     DESIRED,
+    DISTURBANCE,
     ERROR_ANGLE,
     ERROR_EV,
     EVENTS,
@@ -167,7 +168,7 @@ class RecordingSink:
         self._axes = np.array([r.axis for r in self.scene.rotors], dtype=np.float64)  # (4, 3) hinge axes
         self._arrow_per_V2 = THRUST_ARROW_M_PER_N * self.thrust_per_V2  # arrow length = this * V^2
         if send_blueprint:
-            rec.send_blueprint(blueprint(), make_active=False, make_default=True)
+            rec.send_blueprint(blueprint(disturbance=config.disturbance.active), make_active=False, make_default=True)
         for entity, archetype in (*self.scene.static, *series_styles(config), *static_metadata(config)):
             rec.log(entity, archetype, static=True, strict=True)
         self._worker = _Worker() if threaded else None
@@ -212,6 +213,8 @@ class RecordingSink:
             (ROTOR_SPEED, list(range(COL_ROTOR_SPEED.start, COL_ROTOR_SPEED.stop))),
         ]
         groups += [(CONTROLLER[prefix], cols) for prefix, cols in self.signal_cols.items() if cols is not None]
+        if self.config.disturbance.active:
+            groups.append((DISTURBANCE, list(range(COL_DISTURBANCE.start, COL_DISTURBANCE.stop))))
         self._raw_cols = np.array([c for _, cols in groups for c in cols], dtype=np.int64)
         self._raw_widths = np.array([len(cols) for _, cols in groups], dtype=np.int64)
         # (entity, values per row) in the order fill.scalars writes them
