@@ -263,6 +263,28 @@ def _view_names(path: Path) -> set[str]:
     return names
 
 
+@pytest.mark.parametrize("splice", ["kernel", "refused", "absent"])
+def test_an_rrd_file_is_the_same_whether_or_not_the_kernel_splices(tmp_path, monkeypatch, splice):
+    """The relay moves Rerun's bytes into a regular file by splice(2); where that is refused
+    (EINVAL) or missing it reads and writes, and the file is the same recording."""
+    import errno
+
+    if splice == "refused":
+
+        def refuse(*args, **kwargs):
+            raise OSError(errno.EINVAL, "Invalid argument")
+
+        monkeypatch.setattr(os, "splice", refuse)
+    elif splice == "absent":
+        monkeypatch.delattr(os, "splice")
+    path = tmp_path / "run.rrd"
+    result = recording.record_run(SHORT, rrd=path)
+    assert _verify(path).returncode == 0
+    r = Recording(path)
+    np.testing.assert_array_equal(r.values(recording.VOLTAGE, "Scalars:scalars", 4), result.voltage_V)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+
+
 def test_a_disturbance_is_a_series_at_the_control_rate_with_its_own_view(tmp_path, default_recording, default_rrd):
     d = DisturbanceParams(torque_body=(0.0, 0.0, 0.02), torque_start=0.5, sinusoid_amplitude=(0.01, 0.0, 0.0), sinusoid_frequency=3.0)
     config = dataclasses.replace(SHORT, disturbance=d)

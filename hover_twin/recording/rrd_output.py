@@ -27,6 +27,7 @@ CHUNK_BYTES = 1 << 20
 PIPE_BYTES = 1 << 20  # a larger FIFO buffer: fewer wake-ups of the drain thread
 CLOSE_TIMEOUT_S = 8.0  # after Rerun closes the FIFO, the output has this long to take the rest
 MAX_BACKLOG_BYTES = 256 << 20
+NO_SPLICE = {errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP}  # splice(2) not offered: read and write
 
 
 class RrdOutput:
@@ -77,9 +78,9 @@ class RrdOutput:
                         try:
                             n = os.splice(fd, self._writer.file.fileno(), CHUNK_BYTES)
                         except OSError as exc:
-                            if exc.errno != errno.EINVAL or self.bytes:
+                            if exc.errno not in NO_SPLICE or self.bytes:
                                 raise
-                            spliced = False  # a file system that does not splice
+                            spliced = False  # a kernel or file system that does not splice
                             continue
                     else:
                         data = os.read(fd, CHUNK_BYTES)
