@@ -295,10 +295,14 @@ class LqrParams:
     bias_voltage: float = 12.0  # V_bias, V (Quanser's lab script)
     filter_cutoff_hz: float = 20.0
     filter_damping: float = 0.6
+    command_rate_limit_deg_s: float = 60.0  # the reference angles move at most this fast (inf: no limit)
 
     def __post_init__(self):
         for key in ("kf", "kt", "arm_length", "mass", "filter_cutoff_hz", "filter_damping"):
             _finite_positive(f"lqr.{key}", getattr(self, key))
+        limit = self.command_rate_limit_deg_s
+        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or math.isnan(limit) or limit <= 0:
+            raise ParameterError("lqr.command_rate_limit_deg_s", f"expected a number > 0 (inf: no limit), got {limit!r}")
         for key in ("jm", "bias_voltage"):
             _finite_nonneg(f"lqr.{key}", getattr(self, key))
         # tuples of floats also keep the dataclass hashable for the gain cache

@@ -202,3 +202,24 @@ def test_noise_is_what_drives_the_lqr_into_saturation():
     assert m.saturated_fraction < 0.01  # measured 0.0031
     assert m.max_error_deg < 1.5  # measured 1.355
     assert compute(lqr_run(("pitch", 12.0))).saturated_fraction > 0.5
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_the_command_rate_limit_does_not_act_on_the_papers_references(scenario):
+    """Their references move at 5 deg/s at most, far below Quanser's 60 deg/s: the run with the
+    limit is the run without it, to the bit."""
+    limited = lqr_run((scenario, 12.0))
+    free = simulate(lqr_config(scenario, 12.0, command_rate_limit_deg_s=float("inf")))
+    np.testing.assert_array_equal(limited.raw, free.raw)
+
+
+def test_the_command_rate_limit_shapes_a_fast_reference():
+    fast = ScenarioParams(name="custom", track_axis="pitch", amplitude_deg=20.0, frequency=10.0, duration=4.0)  # 200 deg/s peaks
+    config = dataclasses.replace(lqr_config("pitch", 12.0), scenario=fast)
+    limited = simulate(config)
+    free = simulate(dataclasses.replace(config, lqr=dataclasses.replace(config.lqr, command_rate_limit_deg_s=float("inf"))))
+    dt = config.rates.control_dt
+    ref = limited.signal("pitch_des_rad")
+    assert np.abs(np.diff(ref)).max() <= np.radians(60.0) * dt * (1 + 1e-12)
+    assert np.abs(np.diff(free.signal("pitch_des_rad"))).max() > 3 * np.radians(60.0) * dt
+    assert np.abs(ref).max() < 0.8 * np.abs(free.signal("pitch_des_rad")).max()  # the slewing reference falls short of 20 deg

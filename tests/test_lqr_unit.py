@@ -17,6 +17,7 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 DEFAULT = L.LqrParams()
 # non-uniform weights break the per-axis decoupling, so the general path is exercised too
 SKEWED = L.LqrParams(q_diag=(300.0, 500.0, 200.0, 10.0, 30.0, 15.0), r_diag=(0.01, 0.02, 0.005, 0.03))
+UNLIMITED = L.LqrParams(command_rate_limit_deg_s=math.inf)
 
 
 def q_of(roll, pitch, yaw):
@@ -236,7 +237,7 @@ def test_yaw_unwraps_across_pi():
 
 
 def test_desired_yaw_starts_on_the_measured_branch_and_unwraps():
-    ctl = controller()
+    ctl = controller(UNLIMITED)
     _, sig = run_step(ctl, q_of(0.0, 0.0, math.radians(179.0)), q_of(0.0, 0.0, math.radians(-179.0)))
     assert math.degrees(sig["yaw_des_rad"]) == pytest.approx(181.0)
     _, sig = run_step(ctl, q_of(0.0, 0.0, math.radians(179.0)), q_of(0.0, 0.0, math.radians(-170.0)))
@@ -314,7 +315,34 @@ def test_params_layout():
     np.testing.assert_array_equal(ctl.params[L.P_K : L.P_K + 24].reshape(4, 6), L.twin_gain_matrix(SKEWED))
     assert ctl.params[L.P_VBIAS] == SKEWED.bias_voltage
     np.testing.assert_array_equal(ctl.params[L.P_ZOH : L.P_ZOH + 4].reshape(2, 2), ctl.filter_ad)
-    np.testing.assert_array_equal(ctl.params[L.P_ZOH + 4 : L.N_PARAMS], ctl.filter_bd)
+    np.testing.assert_array_equal(ctl.params[L.P_ZOH + 4 : L.P_ZOH + 6], ctl.filter_bd)
+    assert ctl.params[L.P_REF_STEP] == pytest.approx(math.radians(60.0) * DT) and L.N_PARAMS == L.P_REF_STEP + 1
+
+
+def test_the_reference_moves_at_most_at_the_command_rate_limit_and_is_exact_below_it():
+    ctl, free = controller(), controller(UNLIMITED)
+    step = math.radians(60.0) * DT
+    # a 5 deg step on every axis at the second sample: the reference ramps at 60 deg/s (yaw in Quanser's sign too)
+    target = (math.radians(5.0), math.radians(-5.0), math.radians(5.0))
+    refs, free_refs = [], []
+    for k in range(60):
+        q_des = IDENTITY if k == 0 else q_of(*target)
+        _, sig = run_step(ctl, IDENTITY, q_des)
+        _, sig_free = run_step(free, IDENTITY, q_des)
+        refs.append([sig["roll_des_rad"], sig["pitch_des_rad"], sig["yaw_des_rad"]])
+        free_refs.append([sig_free["roll_des_rad"], sig_free["pitch_des_rad"], sig_free["yaw_des_rad"]])
+    refs, free_refs = np.array(refs), np.array(free_refs)
+    np.testing.assert_allclose(free_refs[1:], np.tile(target, (59, 1)), atol=1e-15)  # no limit: the step at once
+    np.testing.assert_allclose(np.abs(np.diff(refs, axis=0))[:41], step, rtol=1e-12)  # 41 steps of 0.12 deg
+    np.testing.assert_array_equal(refs[42:], free_refs[42:])  # reached, then exactly the reference
+    # a reference slower than the limit comes through to the bit
+    slow, free = controller(), controller(UNLIMITED)
+    for k in range(50):
+        q_des = q_of(0.0, 0.3 * math.sin(0.5 * k * DT), 0.0)
+        a, sa = run_step(slow, IDENTITY, q_des)
+        b, sb = run_step(free, IDENTITY, q_des)
+        np.testing.assert_array_equal(a, b)
+        assert sa == sb
 
 
 @pytest.mark.parametrize(
@@ -330,6 +358,8 @@ def test_params_layout():
         ("r_diag", "abcd", "lqr.r_diag"),
         ("filter_cutoff_hz", 0, "lqr.filter_cutoff_hz"),
         ("filter_damping", float("inf"), "lqr.filter_damping"),
+        ("command_rate_limit_deg_s", 0.0, "lqr.command_rate_limit_deg_s"),
+        ("command_rate_limit_deg_s", float("nan"), "lqr.command_rate_limit_deg_s"),
     ],
 )
 def test_params_reject_bad_values(field, value, key):

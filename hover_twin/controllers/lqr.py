@@ -2,7 +2,8 @@
 
 Quanser's design: the linear model of the rig with F = Kf V per motor (motors front, back, left,
 right), state x = [yaw, pitch, roll, yaw rate, pitch rate, roll rate], K = R^-1 B^T P from the
-continuous Riccati equation, V = V_bias + K (x_d - x) with x_d = [yaw_d, pitch_d, roll_d, 0, 0, 0].
+continuous Riccati equation, V = V_bias + K (x_d - x) with x_d = [yaw_d, pitch_d, roll_d, 0, 0, 0],
+the reference angles through Quanser's command rate limit (60 deg/s; ``lqr.command_rate_limit_deg_s``).
 The measured angles are the Z-Y-X Euler (gimbal) angles of the measured quaternion, the rates come
 from Quanser's second-order filter H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) on each angle.
 
@@ -38,10 +39,12 @@ ROTOR_OF_MOTOR = (2, 0, 3, 1)  # Quanser motor m is twin rotor ROTOR_OF_MOTOR[m]
 AXIS_SIGN = (-1.0, 1.0, 1.0)  # twin angle = AXIS_SIGN * Quanser angle, axes (yaw, pitch, roll)
 STATE_SIGN = AXIS_SIGN + AXIS_SIGN  # the same for the rates
 
-# params: K_twin (4x6 row-major, V/rad and V s/rad), V_bias (V), rate filter ZOH (a11, a12, a21, a22, b1, b2)
-P_K, P_VBIAS, P_ZOH, N_PARAMS = 0, 24, 25, 31
-# state: started, previous unwrapped yaw measured and desired (twin, rad), filter (x1, x2) per axis yaw, pitch, roll
-S_STARTED, S_YAW, S_YAW_DES, S_FILTER, N_STATE = 0, 1, 2, 3, 9
+# params: K_twin (4x6 row-major, V/rad and V s/rad), V_bias (V), rate filter ZOH (a11, a12, a21, a22, b1, b2),
+# the reference's largest change in one period (rad; inf: no limit)
+P_K, P_VBIAS, P_ZOH, P_REF_STEP, N_PARAMS = 0, 24, 25, 31, 32
+# state: started, previous unwrapped yaw measured and desired (twin, rad), filter (x1, x2) per axis yaw, pitch, roll,
+# the rate-limited reference yaw, pitch, roll (rad)
+S_STARTED, S_YAW, S_YAW_DES, S_FILTER, S_REF, N_STATE = 0, 1, 2, 3, 9, 12
 
 TWO_PI = 2.0 * math.pi
 
@@ -119,11 +122,23 @@ def _wrap(angle):
 
 
 @njit(cache=True)
+def _rate_limited(previous, target, max_step):
+    """``target``, or the nearest value within ``max_step`` of ``previous`` (Simulink's Rate Limiter:
+    ``target`` itself, to the bit, whenever the limit does not act)."""
+    if target - previous > max_step:
+        return previous + max_step
+    if previous - target > max_step:
+        return previous - max_step
+    return target
+
+
+@njit(cache=True)
 def step(params, state, q_meas, q_des, cmd, internals):
     """One period: cmd[0:4] = V1..V4 (twin rotors, before any limit); internals as LqrController.internal_names."""
     roll, pitch, yaw = to_euler(q_meas[0], q_meas[1], q_meas[2], q_meas[3])
     roll_d, pitch_d, yaw_d = to_euler(q_des[0], q_des[1], q_des[2], q_des[3])
-    if state[S_STARTED] == 0.0:
+    first = state[S_STARTED] == 0.0
+    if first:
         state[S_STARTED] = 1.0
         # the desired yaw is only known modulo 2 pi: start on the branch nearest the measured yaw
         yaw_d = yaw + _wrap(yaw_d - yaw)
@@ -139,6 +154,13 @@ def step(params, state, q_meas, q_des, cmd, internals):
         yaw_d = state[S_YAW_DES] + _wrap(yaw_d - state[S_YAW_DES])
     state[S_YAW] = yaw
     state[S_YAW_DES] = yaw_d
+    # Quanser's command rate limit on the reference; it starts where the reference starts
+    if not first:
+        max_step = params[P_REF_STEP]
+        yaw_d = _rate_limited(state[S_REF], yaw_d, max_step)
+        pitch_d = _rate_limited(state[S_REF + 1], pitch_d, max_step)
+        roll_d = _rate_limited(state[S_REF + 2], roll_d, max_step)
+    state[S_REF], state[S_REF + 1], state[S_REF + 2] = yaw_d, pitch_d, roll_d
 
     # rates from the filter state before this sample (see the module docstring)
     yaw_rate = state[S_FILTER + 1]
@@ -194,7 +216,8 @@ class LqrController(CompiledController):
         self.control_dt = float(control_dt)
         self.gain = twin_gain_matrix(lqr)  # 4x6, twin coordinates
         self.filter_ad, self.filter_bd = zoh(*rate_filter(lqr), self.control_dt)
-        self.params = np.concatenate([self.gain.ravel(), [lqr.bias_voltage], self.filter_ad.ravel(), self.filter_bd])
+        ref_step = math.radians(lqr.command_rate_limit_deg_s) * self.control_dt
+        self.params = np.concatenate([self.gain.ravel(), [lqr.bias_voltage], self.filter_ad.ravel(), self.filter_bd, [ref_step]])
         assert self.params.size == N_PARAMS
         self.reset()
 
