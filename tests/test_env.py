@@ -22,6 +22,7 @@ from hover_twin.core.actuator import eq6
 from hover_twin.env import EnvParams, HoverEnv, HoverVectorEnv
 from hover_twin.env.lanes import desired_quat_rate
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
+from hover_twin.recording import VOLTAGE_REF
 from hover_twin.reference import desired_quat
 from hover_twin.result import ExitStatus
 from hover_twin.simulate import simulate
@@ -346,6 +347,14 @@ def _texts(path) -> list[str]:
     return texts
 
 
+def check_reference_lines(scalars, config):
+    """The bias and limit lines have a row at the ends of every send: how many sends a run takes
+    depends on the wall clock (the sink's latency), so only their values are the run's."""
+    times, values = scalars[VOLTAGE_REF]
+    assert times[0] == 0 and times[-1] == round((config.n_periods - 1) * config.rates.control_dt * 1e9)
+    np.testing.assert_array_equal(values, np.tile([config.actuator.bias_voltage, config.actuator.max_voltage], (len(times), 1)))
+
+
 def test_an_episode_records_through_the_runs_sink_like_the_run(tmp_path):
     from hover_twin.recording import CONTROLLER, record_run
 
@@ -376,7 +385,36 @@ def test_an_episode_records_through_the_runs_sink_like_the_run(tmp_path):
     run, rec = _scalars(tmp_path / "run.rrd"), _scalars(tmp_path / "env.rrd")
     shared = set(run) - {CONTROLLER[p] for p in ("p", "eta", "ef")}  # the env's controller has no filter states
     assert shared == set(rec) and len(shared) >= 8
-    for entity in shared:
+    check_reference_lines(rec, config)
+    for entity in shared - {VOLTAGE_REF}:
         np.testing.assert_array_equal(rec[entity][0], run[entity][0], err_msg=entity)
         np.testing.assert_array_equal(rec[entity][1], run[entity][1], err_msg=entity)
     assert len(rec[CONTROLLER["u"]][0]) == config.n_periods
+
+
+def test_the_vector_env_records_its_chosen_environment_like_the_run(tmp_path):
+    from hover_twin.recording import CONTROLLER, record_run
+
+    config = build_config({"scenario": {"duration": 1.5}, "actuator": {"max_voltage": 12.0}})
+    record_run(config, rrd=tmp_path / "run.rrd")
+    envs = HoverVectorEnv(2, config, action="virtual", rrd=tmp_path / "env.rrd", record_env=1)
+    policies = [paper_virtual(config), paper_virtual(config)]
+    obs, _ = envs.reset(seed=[5, 0])  # environment 1 runs the run's seed
+    while True:
+        actions = np.stack([policy(o) for policy, o in zip(policies, obs)])
+        obs, _, terminated, truncated, _ = envs.step(actions)
+        if terminated[1] or truncated[1]:
+            break
+    envs.step(np.zeros((2, 3)))  # the autoreset begins the next episode: its own file
+    envs.close()  # which ends as interrupted
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["env-1.rrd", "env.rrd", "run.rrd"]
+    assert _texts(tmp_path / "env.rrd") == _texts(tmp_path / "run.rrd")
+    assert any(t.startswith("interrupted: the episode was left unfinished") for t in _texts(tmp_path / "env-1.rrd"))
+    run, rec = _scalars(tmp_path / "run.rrd"), _scalars(tmp_path / "env.rrd")
+    shared = set(run) - {CONTROLLER[p] for p in ("p", "eta", "ef")}
+    assert shared == set(rec)
+    check_reference_lines(rec, config)
+    for entity in shared - {VOLTAGE_REF}:
+        np.testing.assert_array_equal(rec[entity][1], run[entity][1], err_msg=entity)
+    with pytest.raises(ValueError, match="record_env"):
+        HoverVectorEnv(2, config, rrd=tmp_path / "x.rrd", record_env=2)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 from pathlib import Path
 from typing import Any, Mapping
@@ -12,13 +11,12 @@ import numpy as np
 from gymnasium import spaces
 
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
-from ..core import loop, vector
-from ..core.mujoco_c import warning_message
-from ..core.status import EventSchedule
+from ..core import vector
 from ..params import AXES, RunConfig
 from ..plant import DEFAULT_MODEL
-from ..result import COL_SAT_MASK, ExitStatus, SimResult
+from ..result import ExitStatus
 from .lanes import SEED_BOUND, Lanes, episode_config
+from .recorder import EpisodeRecorder
 from .settings import ACTIONS, EnvParams, resolve
 
 O_OBS, N_OBS = vector.O_OBS, vector.N_OBS
@@ -137,8 +135,7 @@ class HoverEnv(gym.Env):
         self._out = self.lanes.out[0]
         self._step = vector.step_one
         self._args = (0, *self.lanes.args)
-        self._recording: contextlib.ExitStack | None = None
-        self._sink = None
+        self.recorder = EpisodeRecorder(self.lanes, 0, self.rrd, self.plant) if self.rrd is not None else None
 
     # -- the episode ---------------------------------------------------------------------------
 
@@ -154,8 +151,8 @@ class HoverEnv(gym.Env):
         self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (reset)")
         self.lanes.reset(0, config)
         self.episode_config = config
-        if self.rrd is not None:
-            self._start_recording(config)
+        if self.recorder is not None:
+            self.recorder.start(config)
         self.episodes += 1
         o = self._out.copy()
         info = info_of(o)
@@ -193,8 +190,8 @@ class HoverEnv(gym.Env):
             raise RuntimeError("step() without an episode: call reset() first (the last episode has ended)")
         lanes = self.lanes
         if code == REFILL:
-            k1 = lanes.period(0)
-            self._record_rows(k1)
+            if self.recorder is not None:
+                self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(0)
             late = lanes.clock_fault(0)
             if late is None:
@@ -209,7 +206,6 @@ class HoverEnv(gym.Env):
         terminated, truncated = code == TERMINATED, code == TRUNCATED
         info = info_of(o, status)
         info["message"] = message
-        self._record_rows(lanes.period(0))
         self._end_recording(status, message)
         return o[:N_OBS], o.item(O_REWARD), terminated, truncated, info
 
@@ -217,70 +213,6 @@ class HoverEnv(gym.Env):
         self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
         super().close()
 
-    # -- recording -----------------------------------------------------------------------------
-    # The rows of a chunk (C periods) stay in the lane's table; at each refill and at the end of the
-    # episode they go to the recording sink as a run's chunk would (simulate's observer contract),
-    # with the run's events (scheduled faults, first saturation, MuJoCo warnings, exit status).
-
-    def _rrd_path(self) -> Path:
-        if self.episodes == 0:
-            return self.rrd
-        return self.rrd.with_name(f"{self.rrd.stem}-{self.episodes}{self.rrd.suffix}")
-
-    def _start_recording(self, config: RunConfig) -> None:
-        from ..recording import open_recording
-
-        stack = contextlib.ExitStack()
-        self._sink = stack.enter_context(open_recording(config, rrd=self._rrd_path(), plant=self.plant))
-        self._recording = stack
-        self._events: list[tuple[float, str]] = []
-        self._schedule = EventSchedule(config)
-        self._sat_seen = False
-        self._recorded = 0
-
-    def _view(self, k0: int, k1: int, status: ExitStatus = COMPLETED, message: str = "") -> SimResult:
-        lanes = self.lanes
-        return SimResult(
-            config=self.episode_config,
-            raw=lanes.rows[0, : k1 - k0],
-            controller_signals=lanes.signal_names,
-            quat_des_wxyz=lanes.q_des[0, : k1 - k0],
-            status=status,
-            message=message,
-            events=self._events,
-            first_period=k0,
-        )
-
-    def _record_rows(self, k1: int) -> None:
-        """Rows base .. k1-1 (this chunk's) to the sink."""
-        if self._sink is None:
-            return
-        k0 = int(self.lanes.counters[0, vector.BASE])
-        if k1 <= k0 or k1 <= self._recorded:
-            return
-        dt = self.config.rates.control_dt
-        self._events.extend(self._schedule.due(k1))
-        sat = self.lanes.rows[0, : k1 - k0, COL_SAT_MASK]
-        if not self._sat_seen and sat.any():
-            self._sat_seen = True
-            first = k0 + int(np.argmax(sat != 0))
-            self._events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
-        self._sink(self._view(k0, k1), k0, k1)
-        self._recorded = k1
-
     def _end_recording(self, status: ExitStatus, message: str) -> None:
-        if self._sink is None:
-            return
-        sink, stack = self._sink, self._recording
-        self._sink = self._recording = None
-        try:
-            k = self.lanes.period(0)
-            dt = self.config.rates.control_dt
-            if int(self.lanes.faults[0, 0]) == loop.PHYSICS_WARNING:
-                self._events.append((k * dt, f"MuJoCo: {warning_message(self.lanes.data[0])}"))
-            if message:
-                self._events.append((k * dt, f"{status.value}: {message}"))
-            k0 = min(int(self.lanes.counters[0, vector.BASE]), k)
-            sink.finish(self._view(k0, k, status, message))
-        finally:
-            stack.close()
+        if self.recorder is not None:
+            self.recorder.end(status, message)

@@ -17,6 +17,7 @@ from ..params import RunConfig
 from ..plant import DEFAULT_MODEL
 from ..result import ExitStatus
 from .lanes import SEED_BOUND, Lanes, episode_config
+from .recorder import EpisodeRecorder
 from .settings import ACTIONS, EnvParams, resolve
 from .single import F32, F64, scenario_overrides, spaces_of
 
@@ -36,9 +37,10 @@ if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
 
 
 class HoverVectorEnv(VectorEnv):
-    """``num_envs`` environments of :class:`~hover_twin.env.HoverEnv` (same arguments, no ``rrd``),
-    each on its own MjData, stepped by one call of the compiled core that runs them in ``prange``
-    threads (``nthread``: how many, 0 = one per core).
+    """``num_envs`` environments of :class:`~hover_twin.env.HoverEnv` (same arguments), each on its
+    own MjData, stepped by one call of the compiled core that runs them in ``prange`` threads
+    (``nthread``: how many, 0 = one per core). ``rrd``: record the episodes of environment
+    ``record_env`` (default 0) to Rerun, as HoverEnv records its own (one file per episode).
 
     Autoreset (``metadata["autoreset_mode"]`` = NEXT_STEP, Gymnasium 1.x's default): the step that
     ends an episode returns its last observation with terminated or truncated; the next step
@@ -67,6 +69,8 @@ class HoverVectorEnv(VectorEnv):
         overrides: Mapping[str, Mapping[str, Any]] | None = None,
         action: str = "voltage",
         env: EnvParams | Mapping[str, Any] | None = None,
+        rrd: str | Path | None = None,
+        record_env: int = 0,
         model: str | Path | None = None,
         nthread: int = 0,
         render_mode: str | None = None,
@@ -87,7 +91,10 @@ class HoverVectorEnv(VectorEnv):
         self.width = 4 if self.output == OUTPUT_VOLTAGE else 3
         self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
         self.nthread = nthread
-        self.lanes = Lanes(self.config, num_envs, self.output, self.plant, self.env_params)
+        if isinstance(record_env, bool) or not isinstance(record_env, int) or not 0 <= record_env < num_envs:
+            raise ValueError(f"record_env: expected an environment index 0..{num_envs - 1}, got {record_env!r}")
+        self.lanes = Lanes(self.config, num_envs, self.output, self.plant, self.env_params, keep_rows=rrd is not None)
+        self.recorder = EpisodeRecorder(self.lanes, record_env, rrd, self.plant) if rrd is not None else None
         self.single_action_space, self.single_observation_space = spaces_of(self.config, self.output)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -111,7 +118,13 @@ class HoverVectorEnv(VectorEnv):
             episode_seed = int(seed)
         else:
             episode_seed = int(self._rngs[i].integers(SEED_BOUND))
-        self.lanes.reset(i, episode_config(self.config, episode_seed, options))
+        recorder = self.recorder
+        if recorder is not None and i == recorder.lane:
+            recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (reset)")
+        config = episode_config(self.config, episode_seed, options)
+        self.lanes.reset(i, config)
+        if recorder is not None and i == recorder.lane:
+            recorder.start(config)
         self._status[i] = COMPLETED
         self.episode_seeds[i] = episode_seed
         return episode_seed
@@ -188,7 +201,10 @@ class HoverVectorEnv(VectorEnv):
         lanes = self.lanes
         if codes.min() < vector.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
             raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
+        recorded = self.recorder.lane if self.recorder is not None else -1
         for i in np.flatnonzero(codes == vector.REFILL).tolist():
+            if i == recorded:
+                self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(i)
             if lanes.clock_fault(i) is not None:
                 lanes.counters[i, vector.DONE] = 1
@@ -205,6 +221,8 @@ class HoverVectorEnv(VectorEnv):
                 terminated[i] = True
             else:
                 truncated[i] = True
+            if i == recorded:
+                self.recorder.end(status, message)
         return messages
 
     def _infos(self, out: np.ndarray, began: np.ndarray | None, messages: dict[int, str] | None) -> dict[str, Any]:
@@ -241,4 +259,6 @@ class HoverVectorEnv(VectorEnv):
         return infos
 
     def close_extras(self, **kwargs):
+        if self.recorder is not None:
+            self.recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
         self.lanes = None

@@ -1,0 +1,99 @@
+"""One lane's episodes recorded to Rerun, one .rrd per episode, by the run's own sink.
+
+The rows of a chunk (C periods) stay in the lane's table; at each refill and at the end of the
+episode they go to the recording sink as a run's chunk would (simulate's observer contract), with
+the run's events (scheduled faults, first saturation, MuJoCo warnings, exit status). The first
+episode goes to the path given, episode n (from 1) to ``STEM-n.SUFFIX`` beside it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+
+from ..core import loop, vector
+from ..core.mujoco_c import warning_message
+from ..core.status import EventSchedule
+from ..params import RunConfig
+from ..result import COL_SAT_MASK, ExitStatus, SimResult
+from .lanes import Lanes
+
+
+class EpisodeRecorder:
+    """Records lane ``lane`` of ``lanes`` (which must keep their rows) to ``rrd``."""
+
+    def __init__(self, lanes: Lanes, lane: int, rrd: Path | str, plant):
+        self.lanes, self.lane, self.rrd, self.plant = lanes, lane, Path(rrd), plant
+        self.episodes = 0  # episodes begun
+        self._stack: contextlib.ExitStack | None = None
+        self._sink = None
+
+    def path(self, episode: int) -> Path:
+        return self.rrd if episode == 0 else self.rrd.with_name(f"{self.rrd.stem}-{episode}{self.rrd.suffix}")
+
+    def start(self, config: RunConfig) -> None:
+        """A new episode of ``config`` (its run), after the lane's reset (:meth:`end` the last one before it)."""
+        from ..recording import open_recording
+
+        stack = contextlib.ExitStack()
+        self._sink = stack.enter_context(open_recording(config, rrd=self.path(self.episodes), plant=self.plant))
+        self._stack = stack
+        self.config = config
+        self.events: list[tuple[float, str]] = []
+        self._schedule = EventSchedule(config)
+        self._sat_seen = False
+        self._recorded = 0
+        self.episodes += 1
+
+    def _view(self, k0: int, k1: int, status: ExitStatus = ExitStatus.COMPLETED, message: str = "") -> SimResult:
+        lanes, i = self.lanes, self.lane
+        return SimResult(
+            config=self.config,
+            raw=lanes.rows[i, : k1 - k0],
+            controller_signals=lanes.signal_names,
+            quat_des_wxyz=lanes.q_des[i, : k1 - k0],
+            status=status,
+            message=message,
+            events=self.events,
+            first_period=k0,
+        )
+
+    def rows(self) -> None:
+        """The lane's rows of this chunk so far to the sink (before a refill moves them out)."""
+        if self._sink is None:
+            return
+        lanes, i = self.lanes, self.lane
+        k0, k1 = int(lanes.counters[i, vector.BASE]), lanes.period(i)
+        if k1 <= k0 or k1 <= self._recorded:
+            return
+        dt = self.config.rates.control_dt
+        self.events.extend(self._schedule.due(k1))
+        sat = lanes.rows[i, : k1 - k0, COL_SAT_MASK]
+        if not self._sat_seen and sat.any():
+            self._sat_seen = True
+            first = k0 + int(np.argmax(sat != 0))
+            self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+        self._sink(self._view(k0, k1), k0, k1)
+        self._recorded = k1
+
+    def end(self, status: ExitStatus, message: str) -> None:
+        """The rest of the rows, the events and the exit status; the file is published."""
+        if self._sink is None:
+            return
+        self.rows()
+        sink, stack = self._sink, self._stack
+        self._sink = self._stack = None
+        try:
+            lanes, i = self.lanes, self.lane
+            k = lanes.period(i)
+            dt = self.config.rates.control_dt
+            if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
+                self.events.append((k * dt, f"MuJoCo: {warning_message(lanes.data[i])}"))
+            if message:
+                self.events.append((k * dt, f"{status.value}: {message}"))
+            k0 = min(int(lanes.counters[i, vector.BASE]), k)
+            sink.finish(self._view(k0, k, status, message))
+        finally:
+            stack.close()
