@@ -52,6 +52,8 @@ def measure_recording_overhead(
         cached_plant(long.plant, long.rates)
         out["long_duration_s"] = long_duration_s
         out.update({f"long_{key}": value for key, value in _overhead(long, repeats, folder).items() if key != "repeats"})
+        if long_duration_s == LONG_DURATION_S:
+            out["overhead_fraction_200s"] = out["long_overhead_fraction"]  # the target's name (<= 0.15)
     return out
 
 
