@@ -25,14 +25,30 @@ def _compiled_code_cache() -> None:
         digest.update(str(path.relative_to(package)).encode())
         digest.update(path.read_bytes())
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "hover_twin", "numba")
-    numba.config.CACHE_DIR = os.path.join(base, f"{numba.__version__}-{digest.hexdigest()[:16]}")
+    folder = os.path.join(base, f"{numba.__version__}-{digest.hexdigest()[:16]}")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        usable = os.access(folder, os.W_OK)
+    except OSError:
+        usable = False
+    if not usable:
+        # numba would fall back to __pycache__ beside the sources, where the digest does not
+        # protect it: compile into a folder of this process instead (removed at exit)
+        import atexit
+        import shutil
+        import tempfile
+
+        folder = tempfile.mkdtemp(prefix="hover_twin-numba-")
+        atexit.register(shutil.rmtree, folder, True)
+    numba.config.CACHE_DIR = folder
 
 
 def _cache_writes_may_fail() -> None:
-    """A cache file that cannot be written (a full disk, a file size limit, a read-only folder)
-    costs only the cache: the compiled function runs anyway, as numba already has it on Windows
-    (its guard against spurious I/O errors around a save, widened here to every OSError).
-    Without this, the first run on a full disk ended in numba's traceback."""
+    """A cache file that cannot be written (a full disk, a file size limit) costs only the cache:
+    the compiled function runs anyway, as numba already has it on Windows (its guard against
+    spurious I/O errors around a save, widened here to every OSError; numba's own caches in the
+    same process get the same guard). Without this, the first run on a full disk ended in
+    numba's traceback."""
     import contextlib
 
     from numba.core import caching

@@ -128,9 +128,13 @@ def _angle_deg_rows(e, out):
         out[i] = math.degrees(angle(e[i]))
 
 
-def _row_map(kernel, width: int, *arrays: np.ndarray) -> np.ndarray:
-    """``kernel`` over the last-axis rows of the (broadcast) ``arrays``; ``width`` values per row out (0: one scalar)."""
+def _row_map(kernel, width: int, width_in: int, *arrays: np.ndarray) -> np.ndarray:
+    """``kernel`` over the last-axis rows (``width_in`` values each) of the (broadcast) ``arrays``;
+    ``width`` values per row out (0: one scalar)."""
     parts = [np.asarray(a, dtype=np.float64) for a in arrays]
+    for p in parts:  # the compiled loops read width_in values of a row unchecked
+        if p.ndim == 0 or p.shape[-1] != width_in:
+            raise ValueError(f"expected arrays of rows of {width_in} values (shape (..., {width_in})), got shape {p.shape}")
     if len({p.shape for p in parts}) > 1:
         shape = np.broadcast_shapes(*(p.shape for p in parts))
         parts = [np.ascontiguousarray(np.broadcast_to(p, shape)) for p in parts]
@@ -143,27 +147,27 @@ def _row_map(kernel, width: int, *arrays: np.ndarray) -> np.ndarray:
 
 def from_euler_array(euler_rad: np.ndarray) -> np.ndarray:
     """(N, 3) Z-Y-X Euler angles [roll, pitch, yaw] in radians -> (N, 4) quat_wxyz."""
-    return _row_map(_from_euler_rows, 4, euler_rad)
+    return _row_map(_from_euler_rows, 4, 3, euler_rad)
 
 
 def to_euler_array(quat_wxyz: np.ndarray) -> np.ndarray:
     """(N, 4) quat_wxyz -> (N, 3) Z-Y-X Euler angles [roll, pitch, yaw] in radians."""
-    return _row_map(_to_euler_rows, 3, quat_wxyz)
+    return _row_map(_to_euler_rows, 3, 4, quat_wxyz)
 
 
 def error_array(quat_wxyz: np.ndarray, quat_des_wxyz: np.ndarray) -> np.ndarray:
     """Row-wise error quaternion q_des^-1 (x) q as (N, 4) [e_s, e_v]."""
-    return _row_map(_error_rows, 4, quat_wxyz, quat_des_wxyz)
+    return _row_map(_error_rows, 4, 4, quat_wxyz, quat_des_wxyz)
 
 
 def euler_error_array(quat_wxyz: np.ndarray, quat_des_wxyz: np.ndarray) -> np.ndarray:
     """Row-wise :func:`euler_error` as (N, 3) radians."""
-    return _row_map(_euler_error_rows, 3, quat_wxyz, quat_des_wxyz)
+    return _row_map(_euler_error_rows, 3, 4, quat_wxyz, quat_des_wxyz)
 
 
 def angle_deg_array(error_wxyz: np.ndarray) -> np.ndarray:
     """Rotation angle (:func:`angle`) in degrees of (N, 4) error quaternions."""
-    return _row_map(_angle_deg_rows, 0, error_wxyz)
+    return _row_map(_angle_deg_rows, 0, 4, error_wxyz)
 
 
 def to_xyzw(quat_wxyz: np.ndarray) -> np.ndarray:

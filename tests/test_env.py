@@ -418,3 +418,27 @@ def test_the_vector_env_records_its_chosen_environment_like_the_run(tmp_path):
         np.testing.assert_array_equal(rec[entity][1], run[entity][1], err_msg=entity)
     with pytest.raises(ValueError, match="record_env"):
         HoverVectorEnv(2, config, rrd=tmp_path / "x.rrd", record_env=2)
+
+
+def test_a_recording_that_fails_is_raised_after_the_step_and_the_envs_go_on(tmp_path, monkeypatch):
+    from hover_twin.files import WriteFailed
+    from hover_twin.recording.sink import RecordingSink
+
+    def full_disk(self, result):
+        raise WriteFailed("--rrd", str(tmp_path / "env.rrd"), OSError(28, "No space left on device"))
+
+    monkeypatch.setattr(RecordingSink, "finish", full_disk)
+    config = build_config({"scenario": {"duration": 0.1}})
+    envs = HoverVectorEnv(2, config, action="virtual", rrd=tmp_path / "env.rrd")
+    envs.reset(seed=0)
+    with pytest.raises(WriteFailed, match="No space left"):
+        for _ in range(config.n_periods):
+            envs.step(np.zeros((2, 3)))
+    monkeypatch.undo()
+    # the step that failed to record was complete: both episodes ended, the next step resets them
+    obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 3)))
+    assert not terminated.any() and not truncated.any() and list(infos["_seed"]) == [True, True]
+    for _ in range(5):
+        envs.step(np.zeros((2, 3)))
+    envs.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["env-1.rrd"]  # the failed one is not published

@@ -234,3 +234,15 @@ def test_a_compile_cache_that_cannot_be_written_costs_only_the_cache(tmp_path):
     code, out, err = finish(proc, timeout=300)
     assert code == 0, err
     assert "status                                      completed" in out and "Traceback" not in err
+
+
+def test_a_cache_folder_that_cannot_be_made_compiles_into_a_folder_of_the_run(tmp_path):
+    """Not into __pycache__ beside the sources (numba's fallback), where the digest of the
+    sources would not protect the cache from running old code after an edit."""
+    package = ROOT / "hover_twin"
+    before = set(package.rglob("*.nbi"))
+    proc = hover("run", "--duration", "0.2", env={**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": "/proc/hover-twin-cache"})
+    code, out, err = finish(proc, timeout=300)
+    assert code == 0, err
+    assert "status                                      completed" in out
+    assert set(package.rglob("*.nbi")) == before

@@ -36,9 +36,12 @@ def _ignore_warning(message):  # the counters in MjData.warning carry the inform
     pass
 
 
+_SLOTS = (ctypes.c_void_p.in_dll(_lib, "mju_user_warning"), ctypes.c_void_p.in_dll(_lib, "mjcb_time"))
+
+
 def engine_slots() -> tuple[ctypes.c_void_p, ctypes.c_void_p]:
     """libmujoco's global warning handler slot and its stage timer slot."""
-    return ctypes.c_void_p.in_dll(_lib, "mju_user_warning"), ctypes.c_void_p.in_dll(_lib, "mjcb_time")
+    return _SLOTS
 
 
 _scope_lock = threading.Lock()
@@ -58,7 +61,7 @@ def quiet_engine():
     them back.
     """
     global _scope_depth, _scope_saved
-    warn, timer = engine_slots()
+    warn, timer = _SLOTS
     with _scope_lock:
         if _scope_depth == 0:
             _scope_saved = (warn.value, timer.value)

@@ -23,9 +23,10 @@ physics substeps; there is no second copy of the loop. Around that one call:
 :func:`env_periods` advances every active environment by one period in ``prange`` threads, each on
 its own MjData with its own period counter (after autoresets the environments of a vector are at
 different periods). Inside these calls a MuJoCo warning is only counted and MuJoCo's stage timers
-are off, as under :func:`~hover_twin.core.mujoco_c.quiet_engine`; the two slots are switched in
-compiled code (columns P_WARN_SLOT, P_QUIET, P_TIME_SLOT of the pointers), which saves a context
-manager per step.
+are off: :func:`env_periods` (without the GIL) runs inside :func:`~hover_twin.core.mujoco_c.quiet_engine`,
+whose scopes are shared by every thread; :func:`step_one` (a single env's step, with the GIL held
+throughout) switches the two slots in compiled code (columns P_WARN_SLOT, P_QUIET, P_TIME_SLOT
+of the pointers), which saves a context manager per step.
 
 Arrays, one row (or block) per environment i, all float64 ones packed into one buffer ``fw`` and
 the counters with the layout into one int64 array ``iw`` (:class:`Workspace`, :func:`unpack`), so
@@ -208,7 +209,9 @@ def unpack(fw, iw):
 @njit(cache=True)
 def _quiet_engine(pointers):
     """MuJoCo's warnings only counted and its stage timers off, as under :func:`~hover_twin.core.mujoco_c.quiet_engine`;
-    returns what the two slots held."""
+    returns what the two slots held. Only for calls that hold the GIL from here to :func:`_restore_engine`
+    (:func:`step_one`): no Python scope can begin or end meanwhile, and a scope already open (a run
+    in another thread) has the slots quiet, so saving and restoring them changes nothing."""
     warn = carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)
     timer = carray(_as_pointer(pointers[0, P_TIME_SLOT]), (1,), np.uintp)
     previous = (warn[0], timer[0])
@@ -342,17 +345,17 @@ def step_one(i, fw, iw, pointers, action):
 
 @njit(cache=True, parallel=True, nogil=True)
 def env_periods(active, fw, iw, pointers, actions, codes):
-    """:func:`env_period` of every active environment i with actions[i], in threads; codes[i] its outcome."""
+    """:func:`env_period` of every active environment i with actions[i], in threads; codes[i] its outcome.
+    Call it inside :func:`~hover_twin.core.mujoco_c.quiet_engine`: it runs without the GIL, beside
+    other runs whose scopes the slots are shared with."""
     ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
     kind, output = iw[H_KIND], iw[H_OUTPUT]
-    previous = _quiet_engine(pointers)
     for i in prange(active.shape[0]):
         if active[i]:
             codes[i] = env_period(
                 i, kind, output, ctl, cmds, pointers, sizes, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows,
                 counters, out, weights, work, actions[i],
             )  # fmt: skip
-    _restore_engine(pointers, previous)
 
 
 @njit(cache=True)

@@ -29,6 +29,25 @@ class EpisodeRecorder:
         self.episodes = 0  # episodes begun
         self._stack: contextlib.ExitStack | None = None
         self._sink = None
+        self.error: BaseException | None = None  # the first failure (a write that failed, ...); see raise_error
+
+    # A failure never escapes in the middle of an env's step, which would leave its lanes half
+    # updated: the recording is dropped (its file is not published), recording stops, and the
+    # env raises the error with raise_error() once its step is complete.
+
+    def _failed(self, exc: BaseException) -> None:
+        if self.error is None:
+            self.error = exc
+        stack, self._sink, self._stack = self._stack, None, None
+        if stack is not None:
+            with contextlib.suppress(BaseException):
+                stack.__exit__(type(exc), exc, exc.__traceback__)
+
+    def raise_error(self) -> None:
+        """Raise the failure kept since the last call, if any."""
+        if self.error is not None:
+            error, self.error = self.error, None
+            raise error
 
     def path(self, episode: int) -> Path:
         return self.rrd if episode == 0 else self.rrd.with_name(f"{self.rrd.stem}-{episode}{self.rrd.suffix}")
@@ -37,10 +56,15 @@ class EpisodeRecorder:
         """A new episode of ``config`` (its run), after the lane's reset (:meth:`end` the last one before it)."""
         from ..recording import open_recording
 
-        stack = contextlib.ExitStack()
-        self._sink = stack.enter_context(open_recording(config, rrd=self.path(self.episodes), plant=self.plant))
-        self._stack = stack
         self.config = config
+        stack = contextlib.ExitStack()
+        try:
+            self._sink = stack.enter_context(open_recording(config, rrd=self.path(self.episodes), plant=self.plant))
+        except Exception as exc:
+            self.episodes += 1
+            self._failed(exc)
+            return
+        self._stack = stack
         self.events: list[tuple[float, str]] = []
         self._schedule = EventSchedule(config)
         self._sat_seen = False
@@ -75,7 +99,11 @@ class EpisodeRecorder:
             self._sat_seen = True
             first = k0 + int(np.argmax(sat != 0))
             self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
-        self._sink(self._view(k0, k1), k0, k1)
+        try:
+            self._sink(self._view(k0, k1), k0, k1)
+        except Exception as exc:
+            self._failed(exc)
+            return
         self._recorded = k1
 
     def end(self, status: ExitStatus, message: str) -> None:
@@ -83,17 +111,24 @@ class EpisodeRecorder:
         if self._sink is None:
             return
         self.rows()
+        if self._sink is None:  # the rows failed
+            return
         sink, stack = self._sink, self._stack
+        lanes, i = self.lanes, self.lane
+        k = lanes.period(i)
+        dt = self.config.rates.control_dt
+        if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
+            self.events.append((k * dt, f"MuJoCo: {warning_message(lanes.data[i])}"))
+        if message:
+            self.events.append((k * dt, f"{status.value}: {message}"))
+        k0 = min(int(lanes.counters[i, vector.BASE]), k)
+        try:
+            sink.finish(self._view(k0, k, status, message))
+        except Exception as exc:
+            self._failed(exc)
+            return
         self._sink = self._stack = None
         try:
-            lanes, i = self.lanes, self.lane
-            k = lanes.period(i)
-            dt = self.config.rates.control_dt
-            if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
-                self.events.append((k * dt, f"MuJoCo: {warning_message(lanes.data[i])}"))
-            if message:
-                self.events.append((k * dt, f"{status.value}: {message}"))
-            k0 = min(int(lanes.counters[i, vector.BASE]), k)
-            sink.finish(self._view(k0, k, status, message))
-        finally:
-            stack.close()
+            stack.close()  # the file is published here, or its write fails
+        except Exception as exc:
+            self._failed(exc)

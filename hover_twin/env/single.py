@@ -157,6 +157,7 @@ class HoverEnv(gym.Env):
         o = self._out.copy()
         info = info_of(o)
         info["seed"] = episode_seed
+        self._raise_recording_error()
         return o[O_OBS : O_OBS + N_OBS], info
 
     def step(self, action):
@@ -195,6 +196,7 @@ class HoverEnv(gym.Env):
             lanes.refill(0)
             late = lanes.clock_fault(0)
             if late is None:
+                self._raise_recording_error()
                 return o[:N_OBS], o.item(O_REWARD), False, False, info_of(o)
             lanes.counters[0, vector.DONE] = 1
             status, message = late
@@ -207,12 +209,19 @@ class HoverEnv(gym.Env):
         info = info_of(o, status)
         info["message"] = message
         self._end_recording(status, message)
+        self._raise_recording_error()
         return o[:N_OBS], o.item(O_REWARD), terminated, truncated, info
 
     def close(self):
         self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
         super().close()
+        self._raise_recording_error()
 
     def _end_recording(self, status: ExitStatus, message: str) -> None:
         if self.recorder is not None:
             self.recorder.end(status, message)
+
+    def _raise_recording_error(self) -> None:
+        """A recording that failed during the call, raised once the env's own state is complete."""
+        if self.recorder is not None:
+            self.recorder.raise_error()

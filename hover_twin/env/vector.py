@@ -13,6 +13,7 @@ from gymnasium.vector.utils import batch_space
 
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..core import vector
+from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
 from ..plant import DEFAULT_MODEL
 from ..result import ExitStatus
@@ -148,6 +149,8 @@ class HoverVectorEnv(VectorEnv):
         self._any_done = False
         out = self.lanes.out.copy()
         infos = self._infos(out, np.ones(n, dtype=np.bool_), None)
+        if self.recorder is not None:
+            self.recorder.raise_error()
         return np.ascontiguousarray(out[:, : vector.N_OBS]), infos
 
     # -- steps ---------------------------------------------------------------------------------
@@ -168,10 +171,11 @@ class HoverVectorEnv(VectorEnv):
         else:
             active = self._all
         codes.fill(vector.RUNNING)
-        if self.nthread:
-            self._threaded(active, actions)
-        else:
-            vector.env_periods(active, *lanes.args, actions, codes)
+        with quiet_engine():  # shared with runs in other threads (env_periods runs without the GIL)
+            if self.nthread:
+                self._threaded(active, actions)
+            else:
+                vector.env_periods(active, *lanes.args, actions, codes)
         terminated = np.zeros(self.num_envs, dtype=np.bool_)
         truncated = np.zeros(self.num_envs, dtype=np.bool_)
         messages = None
@@ -184,6 +188,8 @@ class HoverVectorEnv(VectorEnv):
         infos = self._infos(out, done if self._any_done else None, messages)
         self._prev_done = terminated | truncated
         self._any_done = messages is not None
+        if self.recorder is not None:
+            self.recorder.raise_error()  # a recording that failed in this step, now that the lanes are complete
         return np.ascontiguousarray(out[:, : vector.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
 
     def _threaded(self, active, actions) -> None:
@@ -259,6 +265,9 @@ class HoverVectorEnv(VectorEnv):
         return infos
 
     def close_extras(self, **kwargs):
-        if self.recorder is not None:
-            self.recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
+        recorder = self.recorder
+        if recorder is not None and self.lanes is not None:
+            recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
         self.lanes = None
+        if recorder is not None:
+            recorder.raise_error()

@@ -2,13 +2,15 @@
 
 Rerun's file sink writes wherever it is pointed and, on a failed write, only logs (the file is
 then silently truncated, or the sink hangs, holding the GIL, where no signal gets through). So
-Rerun writes into a private FIFO, which a thread of ours always drains at once (Rerun never
-blocks) into the real output through :class:`hover_twin.files.Writer`: a regular file (or a
-symlink's target) through a temporary name and a rename, the bytes moved by splice(2); a FIFO or
-a device, which may block, through a queue and a second thread that writes. A failed write (no space left, an I/O error) is caught there:
-the temporary file is dropped and :meth:`RrdOutput.close` raises the
-:class:`~hover_twin.files.WriteFailed` that names the flag, the path and the OS error. An output
-that does not take the bytes (a FIFO nobody reads) holds at most MAX_BACKLOG_BYTES in memory.
+Rerun writes into a private FIFO, which a thread of ours drains into the real output through
+:class:`hover_twin.files.Writer`. A regular file (or a symlink's target) is written through a
+temporary name and a rename, the bytes moved by splice(2) in that one thread, as fast as the disk
+takes them. A FIFO or a device, which may take nothing for any time, gets the bytes through a
+queue that the drain fills at once (Rerun never waits for it) and a second thread that writes; an
+output that does not take them (a FIFO nobody reads) holds at most MAX_BACKLOG_BYTES in memory. A
+failed write (no space left, an I/O error) is caught there: the rest is drained unwritten, the
+temporary file is dropped and :meth:`RrdOutput.close` raises the
+:class:`~hover_twin.files.WriteFailed` that names the flag, the path and the OS error.
 """
 
 from __future__ import annotations
