@@ -336,7 +336,7 @@ class DisturbanceParams:
     def __post_init__(self):
         for key in ("torque_body", "sinusoid_amplitude"):
             object.__setattr__(self, key, _vector3(f"disturbance.{key}", getattr(self, key), positive=False))
-        object.__setattr__(self, "gust_std", _vector(f"disturbance.gust_std", self.gust_std, 3, positive=False))
+        object.__setattr__(self, "gust_std", _vector("disturbance.gust_std", self.gust_std, 3, positive=False))
         if min(self.gust_std) < 0:
             raise ParameterError("disturbance.gust_std", f"expected standard deviations >= 0, got {self.gust_std!r}")
         _finite_nonneg("disturbance.torque_start", self.torque_start)

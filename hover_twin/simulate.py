@@ -206,7 +206,7 @@ class ClosedLoop:
 
     def _python_periods(self, k0, q_des, noise, gust, dropout, table) -> int:
         """The per-period functions of the compiled loop, around a Python controller's step."""
-        ctl, data, plant, fault = self.controller, self.data, self.plant, self.fault
+        ctl, data, fault = self.controller, self.data, self.fault
         qpos, qvel, ctrl, warnings = data.qpos, data.qvel, data.ctrl, data.warning.number
         rp, rs = self.run_params, self.run_state
         bias, vmax, substeps = rp[loop.R_BIAS], rp[loop.R_VMAX], int(rp[loop.R_SUBSTEPS])

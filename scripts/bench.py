@@ -23,6 +23,7 @@ The last line printed is one JSON object with every figure.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import multiprocessing
 import os
@@ -65,16 +66,12 @@ def bare_rate(steps: int = 100_000, timers: bool = True) -> float:
         return steps / (time.perf_counter() - t0)
 
 
-def _bare_rate_without_timers(steps: int) -> float:
-    return bare_rate(steps, timers=False)
-
-
 def parallel_bare_rate(cores: int, steps: int = 200_000, timers: bool = True) -> float:
     """Sum of the bare rates of ``cores`` processes stepping at the same time (the machine's ceiling
     as it is now, with whatever else runs on it)."""
     ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     with ctx.Pool(cores) as pool:
-        return float(sum(pool.map(bare_rate if timers else _bare_rate_without_timers, [steps] * cores)))
+        return float(sum(pool.map(functools.partial(bare_rate, timers=timers), [steps] * cores)))
 
 
 def closed_rate(config: RunConfig) -> float:

@@ -119,12 +119,12 @@ class HoverVectorEnv(VectorEnv):
             episode_seed = int(seed)
         else:
             episode_seed = int(self._rngs[i].integers(SEED_BOUND))
-        recorder = self.recorder
-        if recorder is not None and i == recorder.lane:
+        recorder = self._recorder_of(i)
+        if recorder is not None:
             recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (reset)")
         config = episode_config(self.config, episode_seed, options)
         self.lanes.reset(i, config)
-        if recorder is not None and i == recorder.lane:
+        if recorder is not None:
             recorder.start(config)
         self._status[i] = COMPLETED
         self.episode_seeds[i] = episode_seed
@@ -207,9 +207,8 @@ class HoverVectorEnv(VectorEnv):
         lanes = self.lanes
         if codes.min() < vector.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
             raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
-        recorded = self.recorder.lane if self.recorder is not None else -1
         for i in np.flatnonzero(codes == vector.REFILL).tolist():
-            if i == recorded:
+            if self._recorder_of(i) is not None:
                 self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(i)
             if lanes.clock_fault(i) is not None:
@@ -227,9 +226,13 @@ class HoverVectorEnv(VectorEnv):
                 terminated[i] = True
             else:
                 truncated[i] = True
-            if i == recorded:
+            if self._recorder_of(i) is not None:
                 self.recorder.end(status, message)
         return messages
+
+    def _recorder_of(self, i: int) -> EpisodeRecorder | None:
+        """The recorder, if environment i is the one recorded."""
+        return self.recorder if self.recorder is not None and i == self.recorder.lane else None
 
     def _infos(self, out: np.ndarray, began: np.ndarray | None, messages: dict[int, str] | None) -> dict[str, Any]:
         """Views into this step's copy of the out rows; the masks of the keys every environment has are one

@@ -47,12 +47,8 @@ class RrdOutput:
         self._backlog = 0
         # a regular file never blocks for long: one thread moves the bytes into it in the kernel;
         # a stream (a FIFO, a device) may block: the drain queues, a second thread writes
-        self._threads = [threading.Thread(target=self._copy_to_file, name="hover-twin rrd file", daemon=True)]
-        if target.streamed:
-            self._threads = [
-                threading.Thread(target=self._read, name="hover-twin rrd drain", daemon=True),
-                threading.Thread(target=self._relay, name="hover-twin rrd writer", daemon=True),
-            ]
+        jobs = [(self._read, "drain"), (self._relay, "writer")] if target.streamed else [(self._copy_to_file, "file")]
+        self._threads = [threading.Thread(target=job, name=f"hover-twin rrd {name}", daemon=True) for job, name in jobs]
         for thread in self._threads:
             thread.start()
 

@@ -150,9 +150,8 @@ class RecordingSink:
         self.batch_rows = max(1, int(round(batch_s / self.dt))) if batch_s > 0 else 1
         self.latency_s = latency_s
         self.max_rows = max(self.batch_rows, int(round(DEFAULT_BATCH_S / self.dt)))  # rows per send at most
-        # the chunk a recorded run is best simulated in: one batch (fewer hand-overs between the
-        # simulating thread and the sink's; measured on 200 s runs: +62 % -> +46 % wall time)
-        # (never below simulate's own second: a batch_s of 0, every chunk sent at once, must not shrink the chunks)
+        # a recorded run is simulated a batch per chunk, but never less than simulate's second:
+        # fewer hand-overs between the simulating thread and the sink's (200 s runs: +62 % -> +46 %)
         self.chunk_periods = min(config.n_periods, max(self.batch_rows, int(round(config.rates.control_hz))))
         self.sent = 0  # run rows [0, sent) are out
         self.buffered_to = 0  # rows [sent, buffered_to) are in ``pending``

@@ -31,7 +31,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NoReturn, Sequence
 
 from .plan import RunSpec
 from .runner import Progress, _units, run_unit
@@ -216,7 +216,7 @@ class DaskSweep:
                 raise VersionRefused(refused)
         return reports
 
-    def _cancelled(self, span: str, exc: BaseException):
+    def _cancelled(self, span: str, exc: BaseException) -> NoReturn:
         """Raise SchedulerLost or WorkersLost for a unit the cluster cancelled."""
         why = getattr(exc, "msg", "") or getattr(exc, "reason", "") or _one_line(exc)
         if self.client.status != "running" or "connection" in str(exc).lower():
