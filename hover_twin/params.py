@@ -11,11 +11,12 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot, so it makes no torque
+MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot (unless plant.com_offset says otherwise)
+MAX_COM_OFFSET_M = 0.05  # a centre of mass further off the pivot than this is no longer this rig
 ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia about the pivot matters
 SPIN_SERVO_STEPS = 50.0  # ideal motor: spin servo gain kv = 50 J_r / dt (implicit, settles in ~1 step)
 
-SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment", "custom")
+SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment", "custom", "square", "file")
 AXES = ("roll", "pitch", "yaw")
 FILTER_INITS = ("zero", "bumpless")
 
@@ -72,9 +73,26 @@ class PlantParams:
     motor_time_constant: float = 0.0  # s, first-order lag of thrust and rotor speed (0 = ideal)
     tilt_limit_deg: float = 37.5  # angle between body z and world z; inf = no limit
     rotor_reaction: bool = False  # apply -J_r dOmega/dt of the motors to the frame (not in eq. 2)
+    # a real rig's own effects (CONVENTIONS.md, "A real rig's own effects"); zero is the ideal rig of the paper
+    joint_damping: tuple[float, float, float] = (0.0, 0.0, 0.0)  # viscous, N m s/rad about body x, y, z
+    joint_friction: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Coulomb (a stiction band), N m about body x, y, z
+    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # centre of the whole moving mass from the pivot, m, body axes
+    # thrust curve: F = b Kv^2 s (s + c), s = max(V - V0, 0), and the drag torque alike; c = V0 = 0 is eq. (2)
+    thrust_deadzone_V: float = 0.0  # V0, V: below it the motor does not turn
+    thrust_linear_V: float = 0.0  # c, V: the linear share of the curve (c >> V: F ~ b Kv^2 c V, Quanser's F = Kf V)
 
     def __post_init__(self):
         object.__setattr__(self, "inertia", _vector3("plant.inertia", self.inertia, positive=True))
+        for key in ("joint_damping", "joint_friction"):
+            value = _vector3(f"plant.{key}", getattr(self, key), positive=False)
+            if min(value) < 0:
+                raise ParameterError(f"plant.{key}", f"expected numbers >= 0, got {list(value)}")
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "com_offset", _vector3("plant.com_offset", self.com_offset, positive=False))
+        if max(abs(c) for c in self.com_offset) > MAX_COM_OFFSET_M:
+            raise ParameterError("plant.com_offset", f"expected offsets within +/-{MAX_COM_OFFSET_M} m of the pivot, got {list(self.com_offset)}")
+        _finite_nonneg("plant.thrust_deadzone_V", self.thrust_deadzone_V)
+        _finite_nonneg("plant.thrust_linear_V", self.thrust_linear_V)
         jx, jy, jz = self.inertia
         if jx + jy < jz * (1 - 1e-9) or jx + jz < jy * (1 - 1e-9) or jy + jz < jx * (1 - 1e-9):
             raise ParameterError("plant.inertia", f"not physical: {self.inertia} violates the triangle inequality")
@@ -88,12 +106,18 @@ class PlantParams:
         if not isinstance(self.rotor_reaction, bool):
             raise ParameterError("plant.rotor_reaction", f"expected true or false, got {self.rotor_reaction!r}")
         self.frame_inertia()  # raises if the rotors alone outweigh the given inertia
+        self.frame_central_inertia()  # raises if com_offset leaves the frame no physical inertia
 
     @property
     def input_gain(self) -> tuple[float, float, float]:
         """Diagonal of B (eq. 4), N m / V^2."""
         kv2 = self.voltage_const**2
         return (self.thrust_coef * self.arm_length * kv2,) * 2 + (self.drag_coef * kv2,)
+
+    @property
+    def ideal_thrust_curve(self) -> bool:
+        """F = b (Kv V)^2 of eq. (2)."""
+        return self.thrust_deadzone_V == 0.0 and self.thrust_linear_V == 0.0
 
     @property
     def has_rotors(self) -> bool:
@@ -129,6 +153,26 @@ class PlantParams:
                 f"l = {self.arm_length} m with J_r = {self.rotor_inertia}",
             )
         return frame  # type: ignore[return-value]
+
+    def frame_central_inertia(self):
+        """(centre of the frame body in B, m; its 3x3 inertia about that centre, kg m^2) for ``com_offset``.
+
+        The rotors sit symmetrically about the pivot, so the frame alone carries the whole moving
+        mass's first moment; its inertia about the pivot stays :meth:`frame_inertia`, so the
+        parallel-axis term comes off about its own centre."""
+        import numpy as np
+
+        frame_mass = MOVING_MASS_KG - 4 * ROTOR_MASS_KG
+        c = np.asarray(self.com_offset) * (MOVING_MASS_KG / frame_mass)
+        about_centre = np.diag(self.frame_inertia()) - frame_mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
+        lam = np.linalg.eigvalsh(about_centre)
+        if lam[0] <= 0 or lam[0] + lam[1] < lam[2] * (1 + 1e-9):  # MuJoCo refuses A + B < C
+            raise ParameterError(
+                "plant.com_offset",
+                f"{list(self.com_offset)} m leaves the frame no physical inertia about its centre "
+                "(a flat frame: its z offset is limited by J_x + J_y - J_z)",
+            )
+        return c, about_centre
 
     def mass_matrix_inertia(self) -> tuple[float, float, float]:
         """The pivot block of MuJoCo's mass matrix: ``inertia`` plus, with the default servos, the
@@ -235,6 +279,10 @@ SCENARIO_PRESETS: dict[str, dict] = {
     "pitch-experiment": dict(track_axis="pitch", step_deg=(10.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
     "roll-experiment": dict(track_axis="roll", step_deg=(0.0, 10.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
     "custom": dict(),
+    # Quanser's lab: square waves per axis (the first switches of their sample log: pitch at 5 s, roll at 6.25 s)
+    "square": dict(track_axis="none", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
+    # a recorded reference (scenario.reference: a QUARC folder or a CSV of time_s, roll/pitch/yaw_des_deg)
+    "file": dict(track_axis="none", step_deg=(0.0, 0.0, 0.0), initial_euler_deg=(0.0, 0.0, 0.0)),
 }
 
 
@@ -249,6 +297,12 @@ class ScenarioParams:
     frequency: float = 0.5  # rad/s, eq. (46)
     track_axis: str = "pitch"  # roll | pitch | yaw | none
     step_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # constant offsets on roll, pitch, yaw from t = 0
+    # name = "square": A on roll, pitch, yaw for the first half of each period after the phase delay, -A
+    # for the second half (before the delay: -A)
+    square_amplitude_deg: tuple[float, float, float] = (4.0, 4.0, 5.0)
+    square_period_s: tuple[float, float, float] = (12.5, 10.0, 40.0)
+    square_phase_s: tuple[float, float, float] = (6.25, 5.0, 20.0)
+    reference: str = ""  # name = "file": the path of the reference log
 
     def __post_init__(self):
         if self.name not in SCENARIOS:
@@ -262,6 +316,17 @@ class ScenarioParams:
         _finite_nonneg("scenario.frequency", self.frequency)
         if self.track_axis not in AXES + ("none",):
             raise ParameterError("scenario.track_axis", f"expected roll, pitch, yaw or none, got {self.track_axis!r}")
+        object.__setattr__(self, "square_amplitude_deg", _vector3("scenario.square_amplitude_deg", self.square_amplitude_deg, positive=False))
+        object.__setattr__(self, "square_period_s", _vector3("scenario.square_period_s", self.square_period_s, positive=True))
+        object.__setattr__(self, "square_phase_s", _vector3("scenario.square_phase_s", self.square_phase_s, positive=False))
+        if not isinstance(self.reference, str):
+            raise ParameterError("scenario.reference", f"expected a path, got {self.reference!r}")
+        if (self.name == "file") != bool(self.reference):
+            raise ParameterError(
+                "scenario.reference",
+                "a file scenario needs reference = PATH (a QUARC folder or a CSV)" if self.name == "file"
+                else f"only for scenario.name = \"file\", not {self.name!r}",
+            )
         if abs(self.initial_euler_deg[1]) >= 89.0:
             raise ParameterError("scenario.initial_euler_deg", "pitch must lie inside (-89, 89) deg (gimbal lock)")
         preset = SCENARIO_PRESETS.get(self.name)

@@ -85,6 +85,8 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
     frame.inertia = list(params.frame_inertia())
     frame.ipos = [0.0, 0.0, 0.0]
     frame.explicitinertial = True
+    if any(params.com_offset):
+        frame.ipos, frame.inertia, frame.iquat = frame_inertial(params)
 
     tau = params.motor_time_constant
     jr = params.rotor_inertia
@@ -135,6 +137,17 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
     return spec
 
 
+def frame_inertial(params: PlantParams) -> tuple[list[float], list[float], list[float]]:
+    """The frame body's centre, principal inertia there and its axes (iquat, wxyz) for ``com_offset``."""
+    c, about_centre = params.frame_central_inertia()
+    lam, axes = np.linalg.eigh(about_centre)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] = -axes[:, 0]
+    iquat = np.zeros(4)
+    mujoco.mju_mat2Quat(iquat, np.ascontiguousarray(axes).ravel())
+    return [float(x) for x in c], [float(x) for x in lam], [float(x) for x in iquat]
+
+
 def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> Plant:
     spec = build_spec(params, rates, model_path)
     try:
@@ -147,6 +160,14 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
 
     pivot = model.joint("pivot")
+    # per-axis values: MJCF's damping/frictionloss on a ball joint would set all three dofs alike
+    dof = slice(int(pivot.dofadr[0]), int(pivot.dofadr[0]) + 3)
+    model.dof_damping[dof] = params.joint_damping
+    model.dof_frictionloss[dof] = params.joint_friction
+    # MuJoCo's friction is a soft constraint: its defaults let a torque at 60 % of the band creep at
+    # 2e-4 rad/s; the stiffest stable time constant (2 steps) and impedance 0.99 bring it to 2e-6
+    model.dof_solref[dof] = (2.0 * rates.physics_dt, 1.0)
+    model.dof_solimp[dof, :2] = (0.99, 0.99)
     spin_joints = [model.joint(f"spin{i}") for i in range(1, 5)] if params.has_rotors else []
     plant = Plant(
         model=model,

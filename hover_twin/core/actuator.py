@@ -47,6 +47,33 @@ def eq6(u1, u2, u3, bias_voltage, out):
 
 
 @njit(cache=True)
+def effective_voltage(voltage_V, deadzone_V, linear_V):
+    """The voltage an ideal eq. (2) motor would need for the same thrust: sqrt(s (s + c)), s = max(V - V0, 0).
+
+    Thrust and drag torque are b Kv^2 and d Kv^2 times its square, the rotor turns at Kv times it.
+    With V0 = c = 0 it is V itself, to the bit."""
+    s = voltage_V - deadzone_V if voltage_V > deadzone_V else 0.0
+    if linear_V == 0.0:
+        return s
+    return math.sqrt(s * (s + linear_V))
+
+
+@njit(cache=True)
+def _effective_rows(voltage_V, deadzone_V, linear_V, out):
+    flat_in, flat_out = voltage_V.ravel(), out.ravel()
+    for i in range(flat_in.shape[0]):
+        flat_out[i] = effective_voltage(flat_in[i], deadzone_V, linear_V)
+
+
+def effective_voltages(voltage_V: np.ndarray, deadzone_V: float, linear_V: float) -> np.ndarray:
+    """:func:`effective_voltage` of every element (for the replay's actuator states)."""
+    v = np.ascontiguousarray(np.asarray(voltage_V, dtype=np.float64))
+    out = np.empty_like(v)
+    _effective_rows(v, float(deadzone_V), float(linear_V), out)
+    return out
+
+
+@njit(cache=True)
 def eq5(v, u):
     """Eq. (5) of four voltages into u: [V4^2 - V2^2, V3^2 - V1^2, V1^2 - V2^2 + V3^2 - V4^2]."""
     s1, s2, s3, s4 = v[0] * v[0], v[1] * v[1], v[2] * v[2], v[3] * v[3]

@@ -33,6 +33,8 @@ def run_params(config: RunConfig) -> np.ndarray:
     out[loop.R_FAULT_PERIOD] = math.ceil(f.motor_fault_time * c.rates.control_hz - 1e-9)
     out[loop.R_DELAY] = f.sensor_delay_periods
     out[loop.R_DROPOUT] = f.encoder_dropout_probability
+    out[loop.R_DEADZONE] = c.plant.thrust_deadzone_V
+    out[loop.R_LINEAR] = c.plant.thrust_linear_V
     out[loop.R_DIST :] = disturbance_params(c.disturbance, c.rates.physics_dt)
     return out
 

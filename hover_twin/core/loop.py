@@ -30,7 +30,7 @@ from numba.extending import intrinsic
 
 from ..controllers import dispatch
 from ..result import COL_CONTROLLER, COL_DISTURBANCE, COL_FAULT_MASK, COL_SAT_MASK, FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR
-from .actuator import actuate
+from .actuator import actuate, effective_voltage
 from .disturbance import D_ON, advance_gust, torque_B
 from .mujoco_c import mj_step
 from .sensor import measure
@@ -50,6 +50,7 @@ Z_NQ, Z_NV, Z_NU, Z_NWARN, Z_WSTRIDE, N_SIZES = 0, 1, 2, 3, 4, 5
 # run_params
 R_RESOLUTION, R_BIAS, R_VMAX, R_OMEGA_MAX_SQ, R_NORM_TOL, R_DT, R_PHYSICS_DT, R_SUBSTEPS = 0, 1, 2, 3, 4, 5, 6, 7
 R_MOTOR, R_EFFICIENCY, R_FAULT_PERIOD, R_DELAY, R_DROPOUT = 8, 9, 10, 11, 12  # motor 0-based, -1: none
+R_DEADZONE, R_LINEAR = 13, 14  # the plant's thrust curve (V0, c)
 R_DIST = 16  # disturbance_params from here
 # run_state: the last encoder sample (quat_wxyz), the gust torque, the delay line of samples
 S_SAMPLE, S_GUST, S_RING = 0, 4, 7
@@ -141,13 +142,15 @@ def record(row, qpos, qvel, q_meas, voltage_V, mask, u, internals, torque, fault
 
 @njit(cache=True)
 def apply(ctrl, voltage_V, k_run, run_params):
-    """ctrl = V_i^2 for the thrust actuators (a faulty motor's scaled), then V_i for the spin servos
-    when the model has them; returns the motor-fault bit."""
+    """ctrl = W_i^2 for the thrust actuators (a faulty motor's scaled), then W_i for the spin servos
+    when the model has them, W_i the effective voltage of V_i on the plant's thrust curve (V_i itself
+    on eq. 2's); returns the motor-fault bit."""
+    deadzone, linear = run_params[R_DEADZONE], run_params[R_LINEAR]
     for i in range(4):
-        ctrl[i] = voltage_V[i] * voltage_V[i]
-    if ctrl.shape[0] >= 8:
-        for i in range(4):
-            ctrl[4 + i] = voltage_V[i]
+        w = effective_voltage(voltage_V[i], deadzone, linear)
+        ctrl[i] = w * w
+        if ctrl.shape[0] >= 8:
+            ctrl[4 + i] = w
     motor = int(run_params[R_MOTOR])
     if motor >= 0 and k_run >= run_params[R_FAULT_PERIOD]:
         ctrl[motor] *= run_params[R_EFFICIENCY]  # thrust and drag torque, through the actuator's gear

@@ -23,11 +23,12 @@ from scipy.signal import lfilter, savgol_filter
 
 from .. import quat
 from ..core import binding, loop, replay
+from ..core.actuator import effective_voltages
 from ..core.mujoco_c import quiet_engine
 from ..params import DisturbanceParams, FaultParams, PlantParams, RunConfig
 from ..plant import DEFAULT_MODEL, Plant, build_plant
 from ..result import COL_QUAT
-from .log import FlightLog
+from ..logs import FlightLog
 
 N_LOCAL = 6  # per window: roll, pitch, yaw (rad), omega_B (rad/s)
 SMOOTHING_S = 0.1  # span of the Savitzky-Golay fit of the start-state guesses
@@ -88,7 +89,6 @@ class Windows:
         meas = np.radians(log.angles_deg[self.lead_in : self.end])
         self.measured_rad = meas.reshape(self.count, self.length, 3)
         self.lanes = max(1, min(lanes or numba.get_num_threads(), self.count))
-        self.run_params = binding.run_params(self.config)
         self.run_state = np.zeros((self.lanes, loop.run_state_size(0)))
         self.rows = np.zeros((self.count, self.length, replay.ROW_WIDTH))
         self.faults = np.zeros((self.count, loop.N_FAULT))
@@ -123,7 +123,8 @@ class Windows:
         plant = build_plant(params, self.config.rates, self.model_path)
         datas = [plant.new_data() for _ in range(self.lanes)]
         pointers = np.stack([replay.lane_pointers(plant, d) for d in datas])
-        entry = (plant, datas, pointers, self._actuator_states(plant))
+        run_params = binding.run_params(dataclasses.replace(self.config, plant=params))  # the plant's thrust curve
+        entry = (plant, datas, pointers, run_params, self._actuator_states(plant))
         if len(self._plants) >= PLANT_CACHE:
             self._plants.pop(next(iter(self._plants)))
         self._plants[params] = entry
@@ -140,7 +141,9 @@ class Windows:
         m = plant.model
         h = m.opt.timestep
         substeps = self.config.rates.substeps
-        v = np.repeat(self.voltage_V, substeps, axis=0)  # per physics step: ZOH
+        # per physics step (ZOH), on the plant's thrust curve: the voltages an eq. (2) motor would need
+        p = plant.params
+        v = effective_voltages(np.repeat(self.voltage_V, substeps, axis=0), p.thrust_deadzone_V, p.thrust_linear_V)
         first = np.array(self.starts) * substeps  # physics step of each window start: state before it
         speed = np.zeros((self.count, len(plant.spin_actuators)))
         for j, a in enumerate(plant.spin_actuators):
@@ -181,13 +184,13 @@ class Windows:
 
     def simulate(self, params: PlantParams, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Replayed rows (W, L, ROW_WIDTH) and complete rows per window (W,)."""
-        plant, datas, pointers, (speed, act) = self._plant(params)
+        plant, datas, pointers, run_params, (speed, act) = self._plant(params)
         qpos0, qvel0, act0 = self.start_states(plant, np.asarray(local).reshape(self.count, N_LOCAL), speed, act)
         sizes = binding.sizes(datas[0])
         self.faults[:] = 0.0
         with quiet_engine():
             replay.replay_windows(
-                pointers, sizes, plant.model.na, self.run_params, self.run_state, self.starts, qpos0, qvel0, act0,
+                pointers, sizes, plant.model.na, run_params, self.run_state, self.starts, qpos0, qvel0, act0,
                 self.voltage_V, self.rows, self.faults, self.done,
             )  # fmt: skip
         return self.rows, self.done
