@@ -148,10 +148,29 @@ def build_config(doc: dict | None = None, overrides: dict[str, dict[str, Any]] |
             for field in CUSTOM_ONLY:
                 if field in scenario_values:
                     raise ConfigError(f"scenario.{field}: only for scenario.name = \"custom\", not {name!r}")
+        if name == "file":
+            _file_duration(scenario_values, parts["rates"])
         scenario = ScenarioParams.preset(name, **scenario_values)
         return RunConfig(scenario=scenario, **parts)
     except ParameterError as exc:
         raise ConfigError(str(exc)) from None
+
+
+def _file_duration(scenario_values: dict[str, Any], rates: RateParams) -> None:
+    """A run on a recorded reference lasts as long as the reference, unless a duration says less."""
+    from .logs import LogError
+    from .reference import reference_duration_s
+
+    path = scenario_values.get("reference")
+    if not path:
+        return  # ScenarioParams names the missing key
+    try:
+        length = reference_duration_s(path, rates.control_dt)
+    except LogError as exc:
+        raise ConfigError(f"scenario.reference: {exc}") from None
+    duration = scenario_values.setdefault("duration", length)
+    if duration > length + 1e-9:
+        raise ConfigError(f"scenario.duration: {duration:g} s is longer than the reference {path} ({length:g} s)")
 
 
 def load_config(path: Path | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> RunConfig:

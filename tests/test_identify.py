@@ -238,9 +238,9 @@ def test_replay_from_the_logged_state_gives_the_closed_loops_rows():
     """core.replay runs loop's per-period functions: from a run's state it gives that run's attitude."""
     config = base_config(noise=0.1, duration=3.0)
     res = simulate(config)
-    from hover_twin.identify.log import FlightLog
+    from hover_twin.logs import FlightLog
 
-    log = FlightLog(Path("run"), res.time_s, res.voltage_V, res.euler_meas_deg, config.rates.control_dt)
+    log = FlightLog(Path("run"), res.time_s, res.voltage_V, res.euler_meas_deg)
     w = Windows(log, config, 250, lead_in=100)
     local = np.column_stack([quat.to_euler_array(res.quat_wxyz[w.starts]), res.omega_B[w.starts]])
     rows, done = w.simulate(config.plant, local)

@@ -47,3 +47,19 @@ class UsageError(Exception):
 
 def add_config(parser: argparse.ArgumentParser, help_text: str = "configuration file (every key optional)") -> None:
     parser.add_argument("--config", type=Path, metavar="FILE.toml", help=help_text)
+
+
+def config_for_log(config_path: Path | None, log) -> tuple:
+    """(the config of ``--config`` for a recorded log, whether the file names a controller).
+
+    A real rig's log (a QUARC folder) has no noise model: the encoder quantisation is its only
+    measurement noise, unless the file sets ``[sensor] noise``."""
+    from ..config import load_config, read_toml
+
+    doc = read_toml(config_path) if config_path is not None else {}
+    overrides = {}
+    sensor = doc.get("sensor", {}) if isinstance(doc.get("sensor", {}), dict) else {}
+    if log.source == "quarc" and "noise" not in sensor:
+        overrides["sensor"] = {"noise": 0.0}
+    controller = doc.get("controller", {})
+    return load_config(config_path, overrides), isinstance(controller, dict) and "name" in controller

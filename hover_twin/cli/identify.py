@@ -3,30 +3,34 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import sys
 from pathlib import Path
 
-from ..config import load_config
 from ..output import atomic_path, check_writable
+from ..params import CONTROLLERS
 from ..signals import interrupts_deferred, terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, positive_float
+from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, positive_float
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "identify",
-        help="fit the plant (default thrust_coef, drag_coef) to a log of time, voltages and measured angles",
+        help="fit the plant to a log: the twin's CSV or a real rig's QUARC folder",
         description=(
-            "Multiple shooting: the logged voltages are replayed through the twin's model over windows, each from its "
-            "own fitted start state, and the plant keys are fitted to the measured angles (scipy least_squares). "
-            "Reads only time_s, V1..V4, roll_meas_deg, pitch_meas_deg, yaw_meas_deg."
+            "open-loop (default for a CSV): multiple shooting, the logged voltages are replayed through the twin's model "
+            "over windows, each from its own fitted start state, and the plant keys are fitted to the measured angles. "
+            "closed-loop (default for a QUARC folder): the rig's controller runs the twin on the log's references from its "
+            "first attitude, and the keys are fitted to the rig's angles. Both by scipy least_squares, with 95 % intervals. "
+            "Reads only time, V1..V4, the measured (and for closed loop the desired) angles."
         ),
     )
     p.add_argument(
         "log",
         type=Path,
-        metavar="LOG.csv",
-        help="CSV with a header row: time_s, V1..V4, roll/pitch/yaw_meas_deg (more columns are ignored)",
+        metavar="LOG",
+        help="a CSV with a header row: time_s, V1..V4, roll/pitch/yaw_meas_deg (and _des_deg), or a QUARC folder",
     )
     add_config(
         p, "base configuration: the plant keys not fitted, the sensor, the rates, the estimates of Lambda (every key optional)"
@@ -34,8 +38,13 @@ def register(sub) -> None:
     p.add_argument(
         "--fit",
         metavar="KEY,...",
-        help="plant keys to fit (default thrust_coef,drag_coef; also inertia, rotor_inertia, motor_time_constant)",
+        help="plant keys to fit (default thrust_coef,drag_coef; for a QUARC folder "
+        "thrust_coef,motor_time_constant,joint_friction; also inertia, rotor_inertia, joint_damping, com_offset, "
+        "thrust_linear_V, thrust_deadzone_V)",
     )
+    p.add_argument("--method", choices=("open-loop", "closed-loop"), help="open-loop for a CSV, closed-loop for a QUARC folder by default")
+    p.add_argument("--controller", choices=CONTROLLERS, help="closed loop: the controller the rig ran (default lqr, or [controller] name)")
+    p.add_argument("--until", type=positive_float, metavar="S", help="fit only the log's first S seconds (compare --from S then judges the rest)")
     p.add_argument(
         "--out", type=Path, metavar="FITTED.toml", help="write the fitted [plant] table (every key) for hover-twin run --config"
     )
@@ -53,14 +62,24 @@ def cmd_identify(args: argparse.Namespace) -> int:
         LogError,
         format_report,
         identify,
+        default_keys,
+        default_method,
         parse_keys,
         plant_toml,
+        read_log,
     )
     from ..identify.report import check_round_trip
 
-    config = load_config(args.config)
     try:
-        keys = parse_keys(args.fit)
+        log = read_log(args.log)
+    except LogError as exc:
+        raise UsageError(str(exc)) from None
+    config, names_controller = config_for_log(args.config, log)
+    method = args.method or default_method(log)
+    if method == "closed-loop" and (args.controller or not names_controller):
+        config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, name=args.controller or "lqr"))
+    try:
+        keys = parse_keys(args.fit, default_keys(log))
     except FitKeyError as exc:
         raise UsageError(str(exc)) from None
     if args.out is not None:
@@ -74,11 +93,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
         )
     with terminate_as_interrupt():
         try:
-            ident = identify(args.log, config, keys, window_s=window)
+            ident = identify(log, config, keys, method=method, window_s=window, fit_s=args.until or math.inf)
         except LogError as exc:
             raise UsageError(str(exc)) from None
         except FitError as exc:
-            print(f"hover-twin: error: {args.log.name}: {exc}", file=sys.stderr)
+            print(f"hover-twin: error: {log.path.name}: {exc}", file=sys.stderr)
             return EXIT_FAULT
         report = format_report(ident)
         toml_text = plant_toml(ident)

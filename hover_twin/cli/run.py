@@ -22,7 +22,14 @@ def register(sub) -> None:
     run = sub.add_parser("run", help="one closed-loop run; prints a summary of the tracking metrics")
     add_config(run)
     run.add_argument("--controller", choices=CONTROLLERS, help="paper (default) or lqr (Quanser's LQR); overrides [controller] name")
-    run.add_argument("--scenario", choices=SCENARIOS, help="pitch (default), roll, pitch-experiment, roll-experiment, custom")
+    run.add_argument("--scenario", choices=SCENARIOS, help="pitch (default), roll, pitch-experiment, roll-experiment, custom, square, file")
+    run.add_argument(
+        "--reference",
+        type=Path,
+        metavar="PATH",
+        help="track a recorded reference: a QUARC folder (its desired angles) or a CSV of time_s, roll/pitch/yaw_des_deg "
+        "(scenario file; the run lasts as long as the reference unless --duration says less)",
+    )
     run.add_argument("--initial-euler", nargs=3, type=finite_float, metavar=("R", "P", "Y"), help="initial roll pitch yaw, deg")
     run.add_argument("--duration", type=finite_float, metavar="S", help="simulated time, s")
     run.add_argument("--seed", type=whole_number(0), metavar="N", help="seed of the measurement noise")
@@ -44,7 +51,11 @@ def register(sub) -> None:
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     overrides: dict[str, dict[str, Any]] = {}
-    if args.scenario is not None:
+    if getattr(args, "reference", None) is not None:
+        if args.scenario not in (None, "file"):
+            raise UsageError(f"--reference: a recorded reference is scenario file, not {args.scenario!r}")
+        overrides.setdefault("scenario", {}).update(name="file", reference=str(args.reference))
+    elif args.scenario is not None:
         overrides.setdefault("scenario", {})["name"] = args.scenario
     if args.initial_euler is not None:
         overrides.setdefault("scenario", {})["initial_euler_deg"] = tuple(args.initial_euler)

@@ -1,28 +1,38 @@
 """Fitting the twin's plant to a recorded run (``hover-twin identify``).
 
-One job per module:
+One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CSV or a QUARC folder):
 
-- :mod:`.log`: read time, voltages and measured angles from a CSV (nothing else), check them;
+- :mod:`.log`: the checks of a log (sampling, length, excitation);
 - :mod:`.parameters`: the fittable keys, their scaling, the combinations refused (J^-1 B);
 - :mod:`.rollout`: multiple shooting: windows, their start states, the compiled replay
   (:mod:`hover_twin.core.replay`), the encoders' expected reading, the residual;
-- :mod:`.fitting`: least_squares in two stages, 95 % intervals from the Jacobian;
+- :mod:`.fitting`: the open-loop fit: least_squares in two stages, 95 % intervals from the Jacobian;
+- :mod:`.closed_loop`: the closed-loop fit of a rig's log (its controller on its references);
 - :mod:`.report`: the printed report, Lambda and condition (43) of the fitted plant, the [plant] TOML;
 - :mod:`.overlay`: the Rerun recording of measured and re-simulated angles.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from ..params import RunConfig
 from ..plant import DEFAULT_MODEL
 from .fitting import MIN_WINDOW_S, WINDOW_S, FitError, FitResult, fit, min_duration_s
-from .log import LOG_COLUMNS, FlightLog, LogError, check_excitation, check_sampling, read_log
-from .parameters import DEFAULT_KEYS, FITTABLE, ROLL_PITCH_KEYS, YAW_KEYS, FitKeyError, parse_keys
+from ..logs import LOG_COLUMNS, FlightLog, LogError, read_log
+from .log import check_excitation, check_sampling
+from .closed_loop import CLUSTER_S, ClosedLoopFit, fit_closed_loop
+from .parameters import DEFAULT_KEYS, FITTABLE, RIG_KEYS, ROLL_PITCH_KEYS, YAW_KEYS, FitKeyError, parse_keys
 from .report import Identification, format_report, identification, plant_toml, relative_half_width
 
 __all__ = [
+    "METHODS",
+    "RIG_KEYS",
+    "ClosedLoopFit",
+    "default_keys",
+    "default_method",
+    "fit_closed_loop",
     "DEFAULT_KEYS",
     "FITTABLE",
     "LOG_COLUMNS",
@@ -45,32 +55,63 @@ __all__ = [
 ]
 
 MAX_RELATIVE_HALF_WIDTH = 1.0  # a 95 % interval wider than +/-100 % of the estimate: the log does not determine the key
+METHODS = ("open-loop", "closed-loop")
 
 
-def check_log(log: FlightLog, config: RunConfig, keys: tuple[str, ...], window_s: float = WINDOW_S) -> None:
+def default_method(log: FlightLog) -> str:
+    """A real rig's log (a QUARC folder) is fitted in closed loop; the twin's CSV by the open-loop replay."""
+    return "closed-loop" if log.source == "quarc" else "open-loop"
+
+
+def default_keys(log: FlightLog) -> tuple[str, ...]:
+    return RIG_KEYS if log.source == "quarc" else DEFAULT_KEYS
+
+
+def check_log(log: FlightLog, config: RunConfig, keys: tuple[str, ...], window_s: float = WINDOW_S, method: str = "open-loop") -> None:
     """LogError unless the log is sampled at the control rate, long enough, and excites what ``keys`` act on."""
-    check_sampling(log, config, min_duration_s(window_s))
+    if method == "closed-loop":
+        if log.desired_deg is None:
+            raise LogError(f"{log.path.name}: no desired angles (roll/pitch/yaw_des_deg): a closed-loop fit replays the log's references")
+        check_sampling(log, config, 2 * CLUSTER_S)
+    else:
+        check_sampling(log, config, min_duration_s(window_s))
     check_excitation(log, config, any(k in ROLL_PITCH_KEYS for k in keys), any(k in YAW_KEYS for k in keys))
 
 
 def identify(
     path: Path | FlightLog,
     config: RunConfig,
-    keys: tuple[str, ...] = DEFAULT_KEYS,
+    keys: tuple[str, ...] | None = None,
     *,
+    method: str | None = None,
     window_s: float = WINDOW_S,
+    fit_s: float = math.inf,
     model_path=DEFAULT_MODEL,
 ) -> Identification:
-    """Read and check the log, fit ``keys`` of ``config.plant`` to it; LogError, FitError on failure."""
+    """Read and check the log, fit ``keys`` of ``config.plant`` to it; LogError, FitError on failure.
+
+    ``method``: "open-loop" (the logged voltages replayed in windows, :mod:`.fitting`) or "closed-loop"
+    (the config's controller on the log's references, :mod:`.closed_loop`); by default closed loop for
+    a QUARC folder. ``keys`` default to :data:`RIG_KEYS` for a QUARC folder, :data:`DEFAULT_KEYS` else.
+    ``fit_s``: fit only the log's first seconds (the rest is then for ``compare --from``)."""
     log = path if isinstance(path, FlightLog) else read_log(path)
-    check_log(log, config, keys, window_s)
-    result = fit(log, config, keys, window_s=window_s, model_path=model_path)
+    method = method or default_method(log)
+    keys = keys if keys is not None else default_keys(log)
+    if math.isfinite(fit_s):
+        log = log.head(fit_s)
+    check_log(log, config, keys, window_s, method)
+    if method == "closed-loop":
+        result = fit_closed_loop(log, config, keys)
+    else:
+        result = fit(log, config, keys, window_s=window_s, model_path=model_path)
     rel = relative_half_width(result)
     worst = int(rel.argmax())
     if rel[worst] > MAX_RELATIVE_HALF_WIDTH:
+        undetermined = [n for n, v in zip(result.names, rel) if v > MAX_RELATIVE_HALF_WIDTH]
         raise LogError(
-            f"{log.path.name}: no excitation of {result.names[worst]}: "
-            f"its 95 % interval is +/-{100 * rel[worst]:.3g} % of the estimate "
-            f"{result.estimate[worst]:.4g} (the log does not determine it)"
+            f"{log.path.name}: no excitation of {', '.join(undetermined)}: "
+            f"the 95 % interval of {result.names[worst]} is +/-{100 * rel[worst]:.3g} % of "
+            f"{'its scale' if result.parameterization.magnitudes(result.estimate)[worst] != abs(result.estimate[worst]) else 'the estimate'} "
+            f"(estimate {result.estimate[worst]:.4g}; the log does not determine it: leave it out of --fit)"
         )
     return identification(log, config, result)

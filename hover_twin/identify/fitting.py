@@ -50,7 +50,7 @@ from scipy.stats import t as student_t
 from ..params import PlantParams, RunConfig
 from ..plant import DEFAULT_MODEL
 from .blas import single_threaded_blas
-from .log import FlightLog
+from ..logs import FlightLog
 from .parameters import Parameterization
 from .rollout import N_LOCAL, Windows
 

@@ -5,7 +5,8 @@ Entities (timeline ``sim_time``, the log's period index times the control period
 =========================  =========================================================  ====
 ``identify/roll``          measured (the log's roll_meas_deg), re-simulated (the       deg
                            windows' replay with the fitted plant, from each window's
-                           fitted start state; it jumps at window starts)
+                           fitted start state; it jumps at window starts; a closed-loop
+                           fit: the one closed loop from the log's start)
 ``identify/pitch``         the same for pitch                                          deg
 ``identify/yaw``           the same for yaw (both wrapped to (-180, 180])              deg
 ``identify/residual``      re-simulated minus measured, roll, pitch, yaw               deg
@@ -38,11 +39,15 @@ def write_overlay(ident: Identification, path: Path, report: str | None = None) 
     import rerun.blueprint as rrb
 
     r = ident.result
-    w = r.windows
     dt = ident.base.rates.control_dt
-    t = np.arange(w.lead_in, w.end) * dt
-    measured = ident.log.angles_deg[w.lead_in : w.end].copy()
-    simulated = r.replayed_deg()
+    if getattr(r, "method", "open-loop") == "closed-loop":  # one closed loop from the log's start
+        first, end, starts = 0, r.replayed_deg.shape[0], np.zeros(1, dtype=np.int64)
+        simulated = r.replayed_deg.copy()
+    else:
+        first, end, starts = r.windows.lead_in, r.windows.end, r.windows.starts
+        simulated = r.replayed_deg()
+    t = np.arange(first, end) * dt
+    measured = ident.log.angles_deg[first:end].copy()
     measured[:, 2] = np.degrees(wrap_angle(np.radians(measured[:, 2])))
     simulated[:, 2] = np.degrees(wrap_angle(np.radians(simulated[:, 2])))
     residual = simulated - measured
@@ -83,7 +88,7 @@ def write_overlay(ident: Identification, path: Path, report: str | None = None) 
                 )
             rec.log("identify/residual", rr.SeriesLines(names=list(AXES), colors=list(RESIDUAL_COLORS)), static=True)
             rec.send_columns("identify/residual", indexes=times, columns=rr.Scalars.columns(scalars=residual))
-            starts = r.windows.starts * dt
+            starts = starts * dt
             rec.log("identify/window_start", rr.SeriesPoints(names=["window start"], colors=[(0, 0, 0)]), static=True)
             rec.send_columns(
                 "identify/window_start",

@@ -21,8 +21,26 @@ import numpy as np
 from ..params import ParameterError, PlantParams
 
 DEFAULT_KEYS = ("thrust_coef", "drag_coef")
-FITTABLE = ("thrust_coef", "drag_coef", "inertia", "rotor_inertia", "motor_time_constant")
-TYPICAL = {"rotor_inertia": 3.0e-5, "motor_time_constant": 0.02}  # reference scales where the base value is 0
+# a real rig's log (a QUARC folder), fitted in closed loop: the input gain, the motors' lag and the stiction band
+# per axis (on Quanser's sample log these predicted the held-out half best; more keys fitted closer and predicted worse)
+RIG_KEYS = ("thrust_coef", "motor_time_constant", "joint_friction")
+FITTABLE = (
+    "thrust_coef", "drag_coef", "inertia", "rotor_inertia", "motor_time_constant",
+    "joint_friction", "joint_damping", "com_offset", "thrust_linear_V", "thrust_deadzone_V",
+)  # fmt: skip
+VECTOR_KEYS = {"inertia": 3, "joint_friction": 3, "joint_damping": 3, "com_offset": 3}  # one component per body axis x, y, z
+# reference scales where the base value may be 0; these keys' intervals are judged against the scale, not the estimate
+TYPICAL = {
+    "rotor_inertia": 3.0e-5,
+    "motor_time_constant": 0.02,
+    "joint_friction": 0.01,
+    "joint_damping": 0.02,
+    "com_offset": 0.001,
+    "thrust_linear_V": 5.0,
+    "thrust_deadzone_V": 0.5,
+}
+ADDITIVE = ("joint_friction", "joint_damping", "com_offset", "thrust_linear_V", "thrust_deadzone_V")  # 0: the ideal rig
+START = {"com_offset": 0.0}  # the first guess (as a factor) of a key whose base is 0; 1 (its scale) otherwise
 # bounds of the factor x = value / scale
 BOUNDS = {
     "thrust_coef": (0.05, 20.0),
@@ -30,6 +48,11 @@ BOUNDS = {
     "inertia": (0.2, 5.0),
     "rotor_inertia": (1e-6, 100.0),  # > 0: J_r = 0 is another model (no rotor bodies)
     "motor_time_constant": (0.0, 25.0),  # times 20 ms: up to 0.5 s
+    "joint_friction": (0.0, 20.0),  # up to 0.2 N m
+    "joint_damping": (0.0, 20.0),  # up to 0.4 N m s/rad
+    "com_offset": (-20.0, 20.0),  # +/- 2 cm
+    "thrust_linear_V": (0.0, 40.0),  # up to 200 V: a nearly linear curve
+    "thrust_deadzone_V": (0.0, 8.0),  # up to 4 V
 }
 UNITS = {
     "thrust_coef": "N/(rad/s)^2",
@@ -37,8 +60,15 @@ UNITS = {
     "inertia": "kg m^2",
     "rotor_inertia": "kg m^2",
     "motor_time_constant": "s",
+    "joint_friction": "N m",
+    "joint_damping": "N m s/rad",
+    "com_offset": "m",
+    "thrust_linear_V": "V",
+    "thrust_deadzone_V": "V",
 }
-ROLL_PITCH_KEYS = ("thrust_coef", "inertia", "rotor_inertia", "motor_time_constant")
+ROLL_PITCH_KEYS = (
+    "thrust_coef", "inertia", "rotor_inertia", "motor_time_constant", "thrust_linear_V", "thrust_deadzone_V",
+)  # fmt: skip
 YAW_KEYS = ("drag_coef", "inertia")
 
 J_INV_B = "J^-1 B = diag(b l Kv^2 / J_x, b l Kv^2 / J_y, d Kv^2 / J_z)"
@@ -48,10 +78,10 @@ class FitKeyError(ValueError):
     """A --fit list the identification cannot do, as one line."""
 
 
-def parse_keys(text: str | None) -> tuple[str, ...]:
-    """The keys of a ``--fit`` list (default thrust_coef,drag_coef), in FITTABLE order."""
+def parse_keys(text: str | None, default: tuple[str, ...] = DEFAULT_KEYS) -> tuple[str, ...]:
+    """The keys of a ``--fit`` list (``default`` without one), in FITTABLE order."""
     if text is None:
-        return DEFAULT_KEYS
+        return default
     keys = [k.strip().removeprefix("plant.") for k in text.split(",") if k.strip()]
     if not keys:
         raise FitKeyError("--fit: expected a comma-separated list of plant keys, got nothing")
@@ -86,8 +116,8 @@ class Parameterization:
         """Display name of each component: ``thrust_coef``, ``inertia[0]``, ..."""
         out = []
         for key in self.keys:
-            if key == "inertia":
-                out.extend(f"inertia[{i}]" for i in range(3))
+            if key in VECTOR_KEYS:
+                out.extend(f"{key}[{i}]" for i in range(VECTOR_KEYS[key]))
             else:
                 out.append(key)
         return tuple(out)
@@ -105,19 +135,26 @@ class Parameterization:
         for key in self.keys:
             if key == "inertia":
                 out.extend(self.base.inertia)
+            elif key in ADDITIVE:
+                out.extend([TYPICAL[key]] * VECTOR_KEYS.get(key, 1))
             else:
                 value = getattr(self.base, key)
                 out.append(value if value > 0 else TYPICAL[key])
         return np.array(out)
 
+    def magnitudes(self, estimate: np.ndarray) -> np.ndarray:
+        """What an interval is judged against: the estimate, or for a key whose ideal value is 0 its typical scale."""
+        additive = np.array([n.split("[")[0] in ADDITIVE for n in self.names])
+        return np.where(additive, np.maximum(np.abs(estimate), self.scales()), np.abs(estimate))
+
     def initial(self) -> np.ndarray:
-        """The base config's values as factors (a typical value's 1 where the base is 0)."""
+        """The base config's values as factors (START, or a typical value's 1, where the base is 0)."""
         values = self.values(self.base)
         scales = self.scales()
         x = values / scales
         for i, name in enumerate(self.names):
             if values[i] == 0.0:
-                x[i] = 1.0
+                x[i] = START.get(name.split("[")[0], 1.0)
         return x
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -132,8 +169,8 @@ class Parameterization:
         """The fitted keys' values of a plant, in physical units."""
         out = []
         for key in self.keys:
-            if key == "inertia":
-                out.extend(plant.inertia)
+            if key in VECTOR_KEYS:
+                out.extend(getattr(plant, key))
             else:
                 out.append(getattr(plant, key))
         return np.array(out, dtype=float)
@@ -143,9 +180,10 @@ class Parameterization:
         v = np.asarray(x, dtype=float) * self.scales()
         changes, i = {}, 0
         for key in self.keys:
-            if key == "inertia":
-                changes["inertia"] = tuple(float(a) for a in v[i : i + 3])
-                i += 3
+            if key in VECTOR_KEYS:
+                n = VECTOR_KEYS[key]
+                changes[key] = tuple(float(a) for a in v[i : i + n])
+                i += n
             else:
                 changes[key] = float(v[i])
                 i += 1

@@ -12,7 +12,8 @@ from ..config import build_config, to_toml
 from ..gains import GainAnalysis, analyse, format_analysis
 from ..params import RunConfig
 from .fitting import LEVEL, FitResult
-from .log import FlightLog
+from .parameters import ADDITIVE, FITTABLE
+from ..logs import FlightLog
 
 
 @dataclass(frozen=True)
@@ -45,19 +46,32 @@ def identification(log: FlightLog, base: RunConfig, result: FitResult) -> Identi
     return Identification(log=log, base=base, fitted=dataclasses.replace(base, plant=result.plant), result=result)
 
 
+CLOSED_LOOP_TABLES = ("controller", "lqr", "gains", "estimates", "actuator", "sensor", "rates")  # what a closed-loop fit assumed
+
+
 def plant_toml(ident: Identification) -> str:
-    """The ``[plant]`` table of the fitted config, every key, with a comment of where it came from."""
+    """The ``[plant]`` table of the fitted config, every key, with a comment of where it came from; after a
+    closed-loop fit also the controller, actuator, sensor and rates it assumed (so that compare replays the same)."""
     text = to_toml(ident.fitted)
     lines = text.splitlines()
-    start = lines.index("[plant]")
-    end = next((i for i in range(start + 1, len(lines)) if not lines[i].strip()), len(lines))
+
+    def table(name: str) -> list[str]:
+        start = lines.index(f"[{name}]")
+        end = next((i for i in range(start + 1, len(lines)) if not lines[i].strip()), len(lines))
+        return lines[start:end]
+
+    body = table("plant")
+    if getattr(ident.result, "method", "open-loop") == "closed-loop":
+        body += ["", "# the closed loop the fit ran"]
+        for name in CLOSED_LOOP_TABLES:
+            body += [""] + table(name)
     r = ident.result
     fitted = ", ".join(f"{n} = {e:.6g} +/- {h:.2g}" for n, e, h in zip(r.names, r.estimate, r.half_width))
     header = [
         f"# hover-twin identify {ident.log.path.name}: fitted {fitted} ({100 * LEVEL:g} % intervals);",
         f"# residual {r.rms_deg:.4g} deg RMS; the other keys as in the base config",
     ]
-    return "\n".join(header + lines[start:end]) + "\n"
+    return "\n".join(header + body) + "\n"
 
 
 def check_round_trip(text: str, ident: Identification) -> None:
@@ -76,10 +90,9 @@ def _fmt(value: float) -> str:
 def format_report(ident: Identification) -> str:
     r, log, base = ident.result, ident.log, ident.base
     p = r.parameterization
-    w = r.windows
     fixed = [
         k
-        for k in ("thrust_coef", "drag_coef", "inertia", "voltage_const", "arm_length", "rotor_inertia", "motor_time_constant")
+        for k in dict.fromkeys(("thrust_coef", "drag_coef", "inertia", "voltage_const", "arm_length", *FITTABLE))
         if k not in p.keys
     ]
     noise = base.sensor.noise
@@ -87,21 +100,27 @@ def format_report(ident: Identification) -> str:
     sensor += (
         f", {100 * noise:g} % relative quaternion noise (its bias on the angles is modelled)" if noise else ", no added noise"
     )
-    rows = [
-        (
-            "log",
+    if getattr(r, "method", "open-loop") == "closed-loop":
+        fitting_row = (
+            "closed loop",
             (
-                f"{log.path.name}: {log.n} rows, {log.duration_s:g} s at {1 / log.dt:.4g} Hz; "
-                "read time_s, V1..V4, roll/pitch/yaw_meas_deg"
+                f"the {base.controller.name} controller on the log's references from its first attitude, "
+                f"{r.fit_s:g} s ({round(r.fit_s * base.rates.control_hz)} periods)"
             ),
-        ),
-        (
+        )
+    else:
+        w = r.windows
+        fitting_row = (
             "windows",
             (
                 f"{w.count} of {w.length * base.rates.control_dt:g} s from t = {w.lead_in * base.rates.control_dt:g} s "
                 f"({w.n_periods} periods), each from its own fitted attitude and rates"
             ),
-        ),
+        )
+    read = "time_s, V1..V4, roll/pitch/yaw_meas_deg" if log.source == "csv" else "the seven sample_data_*.mat files"
+    rows = [
+        ("log", f"{log.path.name}: {log.n} rows, {log.duration_s:g} s at {1 / log.dt:.4g} Hz; read {read}"),
+        fitting_row,
         ("sensor model (base config)", sensor),
         ("from the base config", ", ".join(fixed)),
     ]
@@ -111,7 +130,7 @@ def format_report(ident: Identification) -> str:
     base_values = p.values(base.plant)
     table = [("key", "estimate", f"{100 * LEVEL:g} % interval", "+/-", "base", "unit")]
     for name, unit, est, hw, b in zip(r.names, p.units, r.estimate, r.half_width, base_values):
-        rel = f"{100 * hw / abs(est):.3g} %" if est else "-"
+        rel = f"{100 * hw / abs(est):.3g} %" if est and name.split("[")[0] not in ADDITIVE else f"{hw:.3g}"
         table.append((name, f"{est:.6g}", f"[{est - hw:.6g}, {est + hw:.6g}]", rel, f"{b:.5g}", unit))
     widths = [max(len(row[i]) for row in table) for i in range(6)]
     for row in table:
@@ -133,10 +152,17 @@ def format_report(ident: Identification) -> str:
         out.append("correlation: " + ", ".join(pairs))
     out.append("")
     axes = " / ".join(f"{v:.4g}" for v in r.rms_axis_deg)
-    out.append(
-        f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
-        f"the base plant's, in {r.short_window_s:g} s windows from fitted states: {r.rms_base_deg:.4g} deg"
-    )
+    if getattr(r, "method", "open-loop") == "closed-loop":
+        base_axes = " / ".join(f"{v:.4g}" for v in r.rms_base_axis_deg)
+        out.append(
+            f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
+            f"the base plant's, in the same closed loop: {r.rms_base_deg:.4g} deg ({base_axes})"
+        )
+    else:
+        out.append(
+            f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
+            f"the base plant's, in {r.short_window_s:g} s windows from fitted states: {r.rms_base_deg:.4g} deg"
+        )
     lam = ident.fitted.input_gain_mismatch
     lo, hi = ident.lambda_interval()
     lam_base = base.input_gain_mismatch
@@ -149,10 +175,14 @@ def format_report(ident: Identification) -> str:
     out.append("gain condition (43) with the identified plant (as check-gains --no-sweep):")
     out.append(format_analysis(ident.analysis))
     out.append("")
-    out.append(f"fit: {r.evaluations} replays of the log, {r.wall_time_s:.1f} s")
+    what = "closed-loop runs" if getattr(r, "method", "open-loop") == "closed-loop" else "replays of the log"
+    out.append(f"fit: {r.evaluations} {what}, {r.wall_time_s:.1f} s")
     return "\n".join(out)
 
 
 def relative_half_width(result: FitResult) -> np.ndarray:
+    """Each 95 % half width against its key's magnitude (the estimate; for a key whose ideal value is 0,
+    at least its typical scale: a friction of 0.0001 +/- 0.0003 N m is determined, to be about 0)."""
+    magnitude = result.parameterization.magnitudes(result.estimate)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(result.estimate != 0, result.half_width / np.abs(result.estimate), math.inf)
+        return np.where(magnitude != 0, result.half_width / magnitude, math.inf)

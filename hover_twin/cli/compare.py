@@ -1,0 +1,101 @@
+"""``hover-twin compare``: the twin against a recorded log, in closed loop and open loop; it reports, it does not judge."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+
+from ..params import CONTROLLERS
+from ..signals import interrupts_deferred, terminate_as_interrupt
+from .common import EXIT_OK, UsageError, add_config, config_for_log, finite_float
+
+
+def _horizons(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds, got {text!r}") from None
+    if not values or any(not (v > 0 and v < 1e6) for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated seconds > 0, got {text!r}")
+    return values
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="the twin against a recorded log: closed-loop replay of its references, open-loop prediction from its voltages",
+        description=(
+            "Replays the log's references in closed loop with the controller the rig ran (Quanser's LQR by default) from "
+            "the log's first attitude and reports per axis the RMS and max difference of the twin's encoder angles to the "
+            "rig's, over the whole log and from --from on; the error of open-loop predictions of the angles from the logged "
+            "voltages over several horizons; and the twin's controller fed the logged angles against the logged voltages."
+        ),
+    )
+    p.add_argument("log", type=Path, metavar="LOG", help="a QUARC folder (the seven sample_data_*.mat files) or a CSV with time_s, V1..V4, roll/pitch/yaw_meas_deg and _des_deg")
+    add_config(p, "the twin to compare (e.g. identify's FITTED.toml; every key optional; a QUARC log has no noise unless [sensor] noise says)")
+    p.add_argument("--controller", choices=CONTROLLERS, help="the controller the rig ran (default: lqr, or [controller] name of --config)")
+    p.add_argument("--from", dest="from_s", type=finite_float, default=0.0, metavar="S", help="also report from S s on (a held-out part)")
+    p.add_argument("--horizons", type=_horizons, default=None, metavar="S,...", help="open-loop prediction horizons, s (default 0.1,0.5,2)")
+    p.add_argument("--out", type=Path, metavar="REPORT.md", help="write the report (and the figure beside it, REPORT.png)")
+    p.add_argument("--figure", type=Path, metavar="PATH.png", help="write the figure here (rig against twin, angles and voltages)")
+    p.add_argument("--rrd", type=Path, metavar="PATH", help="write a Rerun recording of rig and twin (.rrd)")
+    p.set_defaults(func=cmd_compare)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ..compare import DEFAULT_HORIZONS_S, compare
+    from ..compare.report import format_report, summary_lines
+    from ..files import check_writable, write_text
+    from ..logs import LogError, read_log
+
+    try:
+        log = read_log(args.log)
+    except LogError as exc:
+        raise UsageError(str(exc)) from None
+    config, file_sets_controller = config_for_log(args.config, log)
+    controller = args.controller or (None if file_sets_controller else "lqr")
+    if args.from_s < 0:
+        raise UsageError(f"--from: expected a time >= 0 s, got {args.from_s:g}")
+    if args.from_s >= log.n * log.dt:
+        raise UsageError(f"--from: {args.from_s:g} s is past the log's end ({log.n * log.dt:g} s)")
+    figure = args.figure
+    if figure is None and args.out is not None and importlib.util.find_spec("matplotlib") is not None:
+        figure = args.out.with_suffix(".png")
+    if args.figure is not None and importlib.util.find_spec("matplotlib") is None:
+        raise UsageError("--figure: needs matplotlib (pip install 'hover-twin[report]')")
+    for path, flag in ((args.out, "--out"), (figure, "--figure"), (args.rrd, "--rrd")):
+        if path is not None:
+            check_writable(path, flag)
+    from ..identify.log import check_sampling
+
+    try:
+        check_sampling(log, config, 0.0)
+        with terminate_as_interrupt():
+            result = compare(log, config, controller=controller, from_s=args.from_s, horizons_s=args.horizons or DEFAULT_HORIZONS_S)
+    except LogError as exc:
+        raise UsageError(str(exc)) from None
+    label = str(args.config) if args.config is not None else "the default twin"
+    report = format_report(result, label)
+    if figure is not None and args.out is not None:
+        report += f"\n![rig against twin]({figure.name})\n"
+    with interrupts_deferred():  # the outputs of a finished comparison are written whole
+        if args.out is not None:
+            write_text(args.out, report, "--out")
+        if figure is not None:
+            from ..compare.figure import write_figure
+
+            write_figure(result, figure)
+        if args.rrd is not None:
+            from ..compare.overlay import write_overlay
+
+            write_overlay(result, args.rrd, report)
+    print("\n".join(summary_lines(result)))
+    for path in (args.out, figure, args.rrd):
+        if path is not None:
+            print(f"wrote {path}")
+    if args.out is None:
+        print()
+        print(report, end="")
+    return EXIT_OK

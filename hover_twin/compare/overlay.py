@@ -1,0 +1,73 @@
+"""``compare --rrd``: rig and twin in one Rerun recording.
+
+Entities (timeline ``sim_time``, the log's time from its start):
+
+========================  ==========================================================  ====
+``compare/roll``          reference, rig (the log's encoder angle), twin (closed loop)  deg
+``compare/pitch``         the same for pitch                                           deg
+``compare/yaw``           the same for yaw                                             deg
+``compare/difference``    twin minus rig, roll, pitch, yaw                             deg
+``compare/rig_voltage``   the rig's V1..V4 (rotor order of the twin)                   V
+``compare/twin_voltage``  the twin's V1..V4                                            V
+``compare/report``        the Markdown report (TextDocument, static)
+========================  ==========================================================  ====
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from ..files import atomic_path
+from .replay import AXES, Comparison
+
+APPLICATION_ID = "hover_twin_compare"
+TIMELINE = "sim_time"
+REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR = (120, 120, 120), (31, 95, 191), (224, 96, 26)
+AXIS_COLORS = ((220, 50, 50), (50, 160, 50), (50, 90, 220))
+ROTOR_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40))
+
+
+def write_overlay(c: Comparison, path: Path, report: str) -> None:
+    """An .rrd at ``path``, complete before it appears there."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    n = c.difference_deg.shape[0]
+    t = c.time_s
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                *(rrb.TimeSeriesView(origin=f"compare/{a}", name=f"{a.capitalize()} [deg]", plot_legend=rrb.PlotLegend(visible=True)) for a in AXES),
+                rrb.TimeSeriesView(origin="compare/difference", name="Twin minus rig [deg]", plot_legend=rrb.PlotLegend(visible=True)),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="compare/rig_voltage", name="Rig voltages [V]", plot_legend=rrb.PlotLegend(visible=True)),
+                rrb.TimeSeriesView(origin="compare/twin_voltage", name="Twin voltages [V]", plot_legend=rrb.PlotLegend(visible=True)),
+                rrb.TextDocumentView(origin="compare/report", name="Report"),
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE),
+    )
+    with atomic_path(path, "--rrd") as tmp:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        rec.save(str(tmp), default_blueprint=blueprint)
+        try:
+            rec.send_recording_name(f"compare {c.log.path.name}")
+            times = [rr.TimeColumn(TIMELINE, duration=t)]
+            for i, axis in enumerate(AXES):
+                entity = f"compare/{axis}"
+                rec.log(entity, rr.SeriesLines(names=["reference", "rig", "twin"], colors=[REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR]), static=True)
+                table = np.column_stack([c.log.desired_deg[:n, i], c.log.angles_deg[:n, i], c.twin.euler_meas_deg[:n, i]])
+                rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=table))
+            rec.log("compare/difference", rr.SeriesLines(names=list(AXES), colors=list(AXIS_COLORS)), static=True)
+            rec.send_columns("compare/difference", indexes=times, columns=rr.Scalars.columns(scalars=c.difference_deg))
+            for entity, volts in (("compare/rig_voltage", c.log.voltage_V[:n]), ("compare/twin_voltage", c.twin.voltage_V[:n])):
+                rec.log(entity, rr.SeriesLines(names=[f"V{j}" for j in range(1, 5)], colors=list(ROTOR_COLORS)), static=True)
+                rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=np.ascontiguousarray(volts)))
+            rec.log("compare/report", rr.TextDocument(report, media_type=rr.MediaType.MARKDOWN), static=True)
+        finally:
+            rec.disconnect()

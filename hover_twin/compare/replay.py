@@ -1,0 +1,122 @@
+"""The log's references replayed in closed loop on the twin, and the twin's angles against the rig's."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import quat
+from ..controllers import make_controller
+from ..logs import FlightLog, LogError
+from ..params import RunConfig, ScenarioParams
+from ..result import SimResult
+from .prediction import DEFAULT_HORIZONS_S, Prediction, predict
+
+AXES = ("roll", "pitch", "yaw")
+
+
+def replay_config(base: RunConfig, log: FlightLog, controller: str | None = None) -> RunConfig:
+    """``base`` on the log's references (scenario file), from its first measured attitude, for its length."""
+    if log.desired_deg is None:
+        raise LogError(f"{log.path.name}: no desired angles (roll/pitch/yaw_des_deg): nothing to replay in closed loop")
+    periods = int(round(log.n * log.dt * base.rates.control_hz))
+    scenario = ScenarioParams.preset(
+        "file",
+        reference=str(log.path),
+        duration=periods * base.rates.control_dt,
+        initial_euler_deg=tuple(float(a) for a in log.angles_deg[0]),
+    )
+    out = dataclasses.replace(base, scenario=scenario)
+    if controller is not None:
+        out = dataclasses.replace(out, controller=dataclasses.replace(base.controller, name=controller))
+    return out
+
+
+def axis_difference(twin_deg: np.ndarray, rig_deg: np.ndarray) -> np.ndarray:
+    """twin minus rig per axis, yaw wrapped to (-180, 180]."""
+    d = np.asarray(twin_deg, dtype=float) - np.asarray(rig_deg, dtype=float)
+    d[:, 2] = np.degrees(quat.wrap_angle(np.radians(d[:, 2])))
+    return d
+
+
+def rms(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(a**2, axis=0)) if a.shape[0] else np.full(a.shape[1:], np.nan)
+
+
+def peak(a: np.ndarray) -> np.ndarray:
+    return np.abs(a).max(axis=0) if a.shape[0] else np.full(a.shape[1:], np.nan)
+
+
+def controller_voltages(config: RunConfig, log: FlightLog) -> np.ndarray:
+    """(n, 4) what the twin's controller commands when fed the log's measured and desired angles, limited
+    to [0, V_max] as the rig's amplifiers do (for a virtual-input controller: after eq. 6)."""
+    from ..core.actuator import actuate
+    from ..controllers.base import OUTPUT_VIRTUAL
+
+    ctl = make_controller(config)
+    ctl.reset()
+    q_meas = quat.from_euler_array(np.radians(log.angles_deg))
+    q_des = quat.from_euler_array(np.radians(log.desired_deg))
+    out = np.empty((log.n, 4))
+    cmd, u, scratch = np.zeros(4), np.zeros(3), np.zeros(4)
+    for k in range(log.n):
+        c = ctl.step(q_meas[k], q_des[k])
+        cmd[: 3 if ctl.output == OUTPUT_VIRTUAL else 4] = c[: 3 if ctl.output == OUTPUT_VIRTUAL else 4]
+        actuate(ctl.output, cmd, config.actuator.bias_voltage, config.actuator.max_voltage, out[k], u, scratch)
+    return out
+
+
+@dataclass(frozen=True)
+class Comparison:
+    log: FlightLog
+    config: RunConfig  # the replay's
+    twin: SimResult
+    from_s: float  # start of the held-out part
+    difference_deg: np.ndarray  # (n, 3) twin minus rig encoder angles
+    controller_voltage_V: np.ndarray  # (n, 4) the twin's controller on the logged angles
+    predictions: tuple[Prediction, ...]
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.log.time_s[: self.difference_deg.shape[0]] - self.log.time_s[0]
+
+    @property
+    def held_out(self) -> np.ndarray:
+        return self.time_s >= self.from_s - 1e-9
+
+    def rms_deg(self, held_out: bool = False) -> np.ndarray:
+        d = self.difference_deg
+        return rms(d[self.held_out] if held_out else d)
+
+    def max_deg(self, held_out: bool = False) -> np.ndarray:
+        d = self.difference_deg
+        return peak(d[self.held_out] if held_out else d)
+
+    def controller_rms_V(self) -> np.ndarray:
+        """Per rotor: the twin's controller on the logged angles against the logged voltages."""
+        return rms(self.controller_voltage_V - self.log.voltage_V)
+
+    def zero_voltage_fraction(self) -> tuple[float, float]:
+        """(rig, twin) share of the motor-periods at exactly 0 V."""
+        n = self.difference_deg.shape[0]
+        return float((self.log.voltage_V[:n] == 0).mean()), float((self.twin.voltage_V[:n] == 0).mean())
+
+
+def compare(
+    log: FlightLog, base: RunConfig, *, controller: str | None = None, from_s: float = 0.0,
+    horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S, model_path=None,
+) -> Comparison:  # fmt: skip
+    """Replay ``log`` on the twin of ``base`` in closed loop and open loop; see :class:`Comparison`."""
+    from ..plant import DEFAULT_MODEL
+    from ..simulate import cached_plant, simulate
+
+    config = replay_config(base, log, controller)
+    plant = cached_plant(config.plant, config.rates, model_path or DEFAULT_MODEL)
+    twin = simulate(config, plant=plant)
+    n = min(twin.n_periods if hasattr(twin, "n_periods") else twin.time_s.size, log.n)
+    diff = axis_difference(twin.euler_meas_deg[:n], log.angles_deg[:n])
+    volts = controller_voltages(config, log)
+    predictions = tuple(predict(log, config, h, from_s=from_s, model_path=model_path or DEFAULT_MODEL) for h in horizons_s)
+    return Comparison(log, config, twin, from_s, diff, volts, predictions)

@@ -1,0 +1,214 @@
+"""The closed-loop fit of a rig's log: the twin runs the rig's controller on the log's references,
+and the plant keys are fitted to the rig's encoder angles (simulation error, scipy least_squares).
+
+For a real rig this is the fit that holds. A rig sits in a stiction band much of the time, so the
+open-loop replay of its voltages from a fitted start state (:mod:`.fitting`) sticks or slips on a
+hair of the start numbers, and that fit does not converge; in closed loop the controller keeps the
+twin near the rig, and the simulated angles move smoothly enough with the plant for a Jacobian of
+finite differences over steps of :data:`STEP` (a tenth of each key's scale: the friction band is
+crossed by whole encoder counts, not by rounding). What is fitted is what a user wants of the twin:
+the rig's angles under its own controller.
+
+Residual: the twin's encoder angles minus the rig's, per axis and period (yaw wrapped), over the
+log from its first attitude at rest; a run that faults gets :data:`FAULTED_RESIDUAL_DEG` from there.
+The encoder quantisation is the only measurement noise (a real log has no noise model); what is
+left is model error, correlated over time, so the intervals are cluster-robust: the residual's
+scores summed over blocks of :data:`CLUSTER_S` (sandwich, times W / (W - 1)) and the larger of that
+and the classic s^2 (J^T J)^-1, with t(0.975, W - 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.stats import t as student_t
+
+from .. import quat
+from ..logs import FlightLog, LogError
+from ..params import ParameterError, PlantParams, RunConfig
+from .parameters import Parameterization
+
+STEP = 0.1  # finite-difference step, in units of each key's scale (its factor)
+CLUSTER_S = 0.5  # blocks of the residual taken as independent for the intervals
+MAX_STEPS = 40  # least_squares' own evaluations (each Jacobian costs one batch of key-count runs besides)
+TOLERANCE = 1e-4  # xtol and ftol: the residual is quantised to encoder counts, finer steps chase rounding
+LEVEL = 0.95
+FAULTED_RESIDUAL_DEG = 90.0
+# first guesses (factors of the key's scale) where the base plant has 0: a rig has some friction and lag,
+# and the least-squares steps start from inside the stiction band's influence (measured on Quanser's sample log)
+START = {"joint_friction": 3.0, "joint_damping": 1.0, "motor_time_constant": 2.5, "thrust_linear_V": 0.2, "thrust_deadzone_V": 0.6}
+
+
+@dataclass
+class ClosedLoopFit:
+    parameterization: Parameterization
+    plant: PlantParams
+    estimate: np.ndarray
+    std_error: np.ndarray
+    std_classic: np.ndarray
+    std_cluster: np.ndarray
+    half_width: np.ndarray
+    correlation: np.ndarray
+    rms_deg: float
+    rms_axis_deg: np.ndarray
+    rms_base_deg: float
+    rms_base_axis_deg: np.ndarray
+    fit_s: float  # the part of the log fitted, from its start
+    replayed_deg: np.ndarray  # (n, 3) the twin's encoder angles with the fitted plant
+    evaluations: int  # closed-loop runs
+    wall_time_s: float
+    message: str
+    method: str = "closed-loop"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.parameterization.names
+
+    @property
+    def interval(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.estimate - self.half_width, self.estimate + self.half_width
+
+
+class ClosedLoopProblem:
+    """Residuals of plant factor vectors, run as one batch of closed loops."""
+
+    def __init__(self, log: FlightLog, config: RunConfig, parameterization: Parameterization, fit_s: float):
+        from ..compare.replay import replay_config
+
+        self.log = log
+        self.p = parameterization
+        self.config = replay_config(config, log)
+        periods = int(round(min(fit_s, log.n * log.dt) * config.rates.control_hz))
+        if periods < 2:
+            raise LogError(f"{log.path.name}: nothing to fit before {fit_s:g} s")
+        scenario = dataclasses.replace(self.config.scenario, duration=periods * config.rates.control_dt)
+        self.config = dataclasses.replace(self.config, scenario=scenario)
+        self.periods = periods
+        self.measured = np.ascontiguousarray(log.angles_deg[:periods])
+        self.evaluations = 0
+        self._cache: dict[bytes, np.ndarray] = {}
+
+    def replay(self, plant: PlantParams):
+        from ..simulate import simulate
+
+        return simulate(dataclasses.replace(self.config, plant=plant))
+
+    def residuals(self, xs: list[np.ndarray]) -> list[np.ndarray]:
+        from ..core.batch import run_batch
+
+        todo = [x for x in xs if x.tobytes() not in self._cache]
+        configs, slots = [], []
+        for x in todo:
+            try:
+                configs.append(dataclasses.replace(self.config, plant=self.p.plant(x)))
+                slots.append(x)
+            except ParameterError:  # not a physical plant: least_squares steps back from a non-finite cost
+                self._cache[x.tobytes()] = np.full(self.periods * 3, np.inf)
+        if configs:
+            self.evaluations += len(configs)
+            for x, result in zip(slots, run_batch(configs)):
+                self._cache[x.tobytes()] = self._residual(result.euler_meas_deg)
+        return [self._cache[x.tobytes()] for x in xs]
+
+    def _residual(self, twin_deg: np.ndarray) -> np.ndarray:
+        r = np.full((self.periods, 3), FAULTED_RESIDUAL_DEG)
+        n = min(twin_deg.shape[0], self.periods)
+        d = twin_deg[:n] - self.measured[:n]
+        d[:, 2] = np.degrees(quat.wrap_angle(np.radians(d[:, 2])))
+        r[:n] = d
+        return r.ravel()
+
+    def fun(self, x: np.ndarray) -> np.ndarray:
+        return self.residuals([np.asarray(x, dtype=float)])[0]
+
+    def jacobian(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Forward differences of STEP (backward at an upper bound), all columns in one batch."""
+        x = np.asarray(x, dtype=float)
+        step = np.where(x + STEP <= hi, STEP, -STEP)
+        points = [x + np.eye(x.size)[i] * step[i] for i in range(x.size)]
+        f0, *fs = self.residuals([x, *points])
+        return np.column_stack([(f - f0) / h for f, h in zip(fs, step)])
+
+
+def start_factors(p: Parameterization) -> np.ndarray:
+    x = p.initial()
+    values = p.values(p.base)
+    for i, name in enumerate(p.names):
+        key = name.split("[")[0]
+        if values[i] == 0.0 and key in START:
+            x[i] = START[key]
+    return x
+
+
+def cluster_intervals(jac: np.ndarray, r: np.ndarray, periods_per_block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(classic std, cluster std, correlation, number of blocks) of the factors at the optimum."""
+    from .fitting import _inverse
+
+    m, n = jac.shape
+    a_inv, undetermined = _inverse(jac.T @ jac)
+    s2 = float(r @ r) / max(m - n, 1)
+    rows = periods_per_block * 3
+    blocks = max(1, m // rows)
+    scores = np.array([jac[b * rows : (b + 1) * rows].T @ r[b * rows : (b + 1) * rows] for b in range(blocks)])
+    meat = scores.T @ scores * (blocks / max(blocks - 1, 1))
+    covs = (s2 * a_inv, a_inv @ meat @ a_inv)
+    stds = [np.where(undetermined, np.inf, np.sqrt(np.clip(np.diag(c), 0, None))) for c in covs]
+    cov = covs[int(np.argmax([np.trace(c) for c in covs]))]
+    d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr = cov / np.outer(d, d)
+    corr[undetermined, :] = np.nan
+    corr[:, undetermined] = np.nan
+    return stds[0], stds[1], corr, blocks
+
+
+def fit_closed_loop(log: FlightLog, config: RunConfig, keys: tuple[str, ...], *, fit_s: float = math.inf) -> ClosedLoopFit:
+    """Fit ``keys`` of ``config.plant`` to the log's angles in closed loop over its first ``fit_s`` seconds."""
+    from .blas import single_threaded_blas
+    from .fitting import FitError
+
+    start = time.perf_counter()
+    p = Parameterization(config.plant, keys)
+    problem = ClosedLoopProblem(log, config, p, fit_s)
+    lo, hi = p.bounds()
+    x0 = np.clip(start_factors(p), lo + 1e-9, hi - 1e-9)
+    base = problem.residuals([np.clip(p.initial(), lo, hi)])[0].reshape(-1, 3)
+    with single_threaded_blas():
+        res = least_squares(
+            problem.fun, x0, jac=lambda x: problem.jacobian(x, lo, hi), bounds=(lo, hi), method="trf",
+            x_scale=1.0, ftol=TOLERANCE, xtol=TOLERANCE, gtol=1e-8, max_nfev=MAX_STEPS,
+        )  # fmt: skip
+    r = problem.fun(res.x)
+    if not np.isfinite(r).all() or np.abs(r).max() >= FAULTED_RESIDUAL_DEG:
+        raise FitError("the closed-loop replay faulted at the optimum (diverged or a MuJoCo warning)")
+    jac = problem.jacobian(res.x, lo, hi)
+    block = max(1, int(round(CLUSTER_S * config.rates.control_hz)))
+    std_classic, std_cluster, corr, blocks = cluster_intervals(jac, r, block)
+    scales = p.scales()
+    std = np.maximum(std_classic, std_cluster) * scales
+    t = float(student_t.ppf(0.5 + LEVEL / 2, max(blocks - 1, 1)))
+    plant = p.plant(res.x)
+    rr = r.reshape(-1, 3)
+    return ClosedLoopFit(
+        parameterization=p,
+        plant=plant,
+        estimate=res.x * scales,
+        std_error=std,
+        std_classic=std_classic * scales,
+        std_cluster=std_cluster * scales,
+        half_width=t * std,
+        correlation=corr,
+        rms_deg=float(np.sqrt(np.mean(rr**2))),
+        rms_axis_deg=np.sqrt(np.mean(rr**2, axis=0)),
+        rms_base_deg=float(np.sqrt(np.mean(base**2))),
+        rms_base_axis_deg=np.sqrt(np.mean(base**2, axis=0)),
+        fit_s=problem.periods * config.rates.control_dt,
+        replayed_deg=rr + problem.measured,
+        evaluations=problem.evaluations,
+        wall_time_s=time.perf_counter() - start,
+        message=str(res.message),
+    )

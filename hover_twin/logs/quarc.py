@@ -1,0 +1,89 @@
+"""A real rig's QUARC log: the seven To-Workspace MAT files of Quanser's 3 DOF Hover lab.
+
+Each file holds one (n, 3) or (n, 2) float64 array with time first (MAT v5, read with
+``scipy.io.loadmat``): angles as [t, desired, measured] in degrees, voltages as [t, V]. Mapped
+onto the twin: front = rotor 3 (-x_B), back = rotor 1 (+x_B), left = rotor 4 (+y_B), right =
+rotor 2 (-y_B); roll and pitch as logged; yaw negated (Quanser's yaw encoder counts the other way).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .flight import FlightLog, LogError, check_time
+
+# file stem -> variable; angles roll, pitch, yaw, then voltages of rotors 1..4 (back, right, front, left)
+ANGLE_SIGNALS = ("roll", "pitch", "yaw")
+VOLTAGE_SIGNALS = ("Vb", "Vl", "Vf", "Vr")
+QUARC_FILES = tuple(f"sample_data_{s}.mat" for s in ANGLE_SIGNALS + VOLTAGE_SIGNALS)
+YAW_SIGN = -1.0  # twin yaw = YAW_SIGN * Quanser yaw
+TIME_TOLERANCE_S = 1e-9
+
+
+def _load(folder: Path, signal: str, columns: int) -> np.ndarray:
+    from scipy.io import loadmat
+    from scipy.io.matlab import MatReadError
+
+    path = folder / f"sample_data_{signal}.mat"
+    where = f"{folder.name}/{path.name}"
+    if not path.is_file():
+        raise LogError(f"{folder}: not a QUARC log: missing {path.name} (expected {', '.join(QUARC_FILES)})")
+    try:
+        content = loadmat(path)
+    except (MatReadError, ValueError, OSError, TypeError) as exc:
+        raise LogError(f"{where}: not a readable MAT file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+    key = f"data_{signal}"
+    if key not in content:
+        found = [k for k in content if not k.startswith("__")]
+        raise LogError(f"{where}: no variable {key} (found {', '.join(found) or 'none'})")
+    a = np.asarray(content[key])
+    if a.ndim != 2 or a.shape[1] != columns or a.shape[0] < 2 or not np.issubdtype(a.dtype, np.number):
+        raise LogError(f"{where}: {key} is {a.dtype} of shape {a.shape}, expected (n >= 2, {columns}) numbers")
+    a = a.astype(np.float64)
+    if not np.isfinite(a).all():
+        row = int(np.argwhere(~np.isfinite(a))[0][0])
+        raise LogError(f"{where}: {key} is not finite in row {row + 1}")
+    check_time(where, a[:, 0], "row")
+    return a
+
+
+def read_quarc(folder: Path) -> FlightLog:
+    """The seven files of a QUARC folder as one log in the twin's conventions."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise LogError(f"{folder}: no such folder")
+    angles = [_load(folder, s, 3) for s in ANGLE_SIGNALS]
+    volts = [_load(folder, s, 2) for s in VOLTAGE_SIGNALS]
+    t = angles[0][:, 0]
+    for signal, a in zip(ANGLE_SIGNALS + VOLTAGE_SIGNALS, angles + volts):
+        if a.shape[0] != t.size:
+            raise LogError(f"{folder.name}: sample_data_{signal}.mat has {a.shape[0]} rows, sample_data_roll.mat {t.size}")
+        off = np.abs(a[:, 0] - t)
+        if off.max() > TIME_TOLERANCE_S:
+            k = int(off.argmax())
+            raise LogError(
+                f"{folder.name}: sample_data_{signal}.mat is not aligned: t = {a[k, 0]:.6g} s in row {k + 1}, "
+                f"sample_data_roll.mat {t[k]:.6g} s"
+            )
+    sign = np.array([1.0, 1.0, YAW_SIGN])
+    measured = np.column_stack([a[:, 2] for a in angles]) * sign
+    desired = np.column_stack([a[:, 1] for a in angles]) * sign
+    voltage = np.column_stack([v[:, 1] for v in volts])
+    return FlightLog(folder, t.copy(), voltage, measured + 0.0, desired + 0.0, "quarc")  # + 0.0: no -0.0
+
+
+def write_quarc(folder: Path, log: FlightLog) -> None:
+    """A log in QUARC's layout (the inverse mapping of :func:`read_quarc`), e.g. a twin's run for tests."""
+    from scipy.io import savemat
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    sign = np.array([1.0, 1.0, YAW_SIGN])
+    desired = log.desired_deg if log.desired_deg is not None else np.full_like(log.angles_deg, np.nan)
+    for i, s in enumerate(ANGLE_SIGNALS):
+        table = np.column_stack([log.time_s, desired[:, i] * sign[i], log.angles_deg[:, i] * sign[i]])
+        savemat(folder / f"sample_data_{s}.mat", {f"data_{s}": table}, do_compression=True)
+    for i, s in enumerate(VOLTAGE_SIGNALS):
+        savemat(folder / f"sample_data_{s}.mat", {f"data_{s}": np.column_stack([log.time_s, log.voltage_V[:, i]])}, do_compression=True)
