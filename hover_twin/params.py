@@ -290,9 +290,10 @@ class LqrParams:
     arm_length: float = 7.75 * 0.0254  # L, pivot to motor, m
     jm: float = 1.91e-6  # motor rotor inertia, kg m^2
     mass: float = 2.85  # moving mass, kg (four equal shares at the motors)
-    q_diag: tuple[float, ...] = (500.0, 350.0, 350.0, 20.0, 20.0, 20.0)  # yaw, pitch, roll, rates
-    r_diag: tuple[float, ...] = (0.01, 0.01, 0.01, 0.01)  # front, back, left, right
-    bias_voltage: float = 12.0  # V_bias, V (Quanser's lab script)
+    # yaw, pitch, roll, rates; >= 0 (Q positive semi-definite; the LQR design checks (A, Q^1/2) detectable)
+    q_diag: tuple[float, ...] = (150.0, 100.0, 100.0, 0.0, 20.0, 20.0)
+    r_diag: tuple[float, ...] = (0.01, 0.01, 0.01, 0.01)  # front, back, left, right; > 0
+    bias_voltage: float = 2.0  # V_bias, V (Quanser's lab script)
     filter_cutoff_hz: float = 20.0
     filter_damping: float = 0.6
     command_rate_limit_deg_s: float = 60.0  # the reference angles move at most this fast (inf: no limit)
@@ -306,7 +307,11 @@ class LqrParams:
         for key in ("jm", "bias_voltage"):
             _finite_nonneg(f"lqr.{key}", getattr(self, key))
         # tuples of floats also keep the dataclass hashable for the gain cache
-        object.__setattr__(self, "q_diag", _vector("lqr.q_diag", self.q_diag, 6, positive=True))
+        q_diag = _vector("lqr.q_diag", self.q_diag, 6, positive=False)
+        for i, v in enumerate(q_diag):
+            if v < 0:
+                raise ParameterError(f"lqr.q_diag[{i}]", f"expected a finite number >= 0, got {v!r}")
+        object.__setattr__(self, "q_diag", tuple(v + 0.0 for v in q_diag))  # -0.0 as 0.0
         object.__setattr__(self, "r_diag", _vector("lqr.r_diag", self.r_diag, 4, positive=True))
 
     @property

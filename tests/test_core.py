@@ -248,7 +248,7 @@ PARAMETER_FAULTS = {
     ),  # fmt: skip
     "lqr-out-of-range": (_cfg("lqr", lqr=_lqr_q(1e9), actuator=dict(max_voltage=INF)), CF, "out-of-range", 0),
     "lqr-physics-warning": (_cfg("lqr", lqr=_lqr_q(1e6), actuator=dict(max_voltage=INF)), PF, "QACC", 1),
-    "lqr-diverged": (_ideal_from_rest("lqr", lqr=_lqr_q(1e3)), DV, "omega_B", 26),
+    "lqr-diverged": (_ideal_from_rest("lqr", lqr=_lqr_q(1e3)), DV, "omega_B", 56),
 }
 
 
@@ -369,8 +369,8 @@ def test_lqr_sweep_rows_equal_single_runs():
         base,
         _cfg("lqr", "roll", 4.0),
         _cfg("lqr", "pitch-experiment", 4.0),
-        _cfg("lqr", "roll-experiment", 4.0, lqr=dict(bias_voltage=2.0)),
-        _with(base, lqr=dict(bias_voltage=2.0)),
+        _cfg("lqr", "roll-experiment", 4.0, lqr=dict(bias_voltage=12.0)),
+        _with(base, lqr=dict(bias_voltage=12.0)),  # the default is 2 V
         _with(base, lqr=dict(_lqr_q(10.0), r_diag=(0.01, 0.02, 0.005, 0.03))),
         _with(base, lqr=dict(filter_cutoff_hz=10.0, filter_damping=0.9)),
         _with(base, sensor=dict(seed=11)),

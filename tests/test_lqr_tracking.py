@@ -5,26 +5,29 @@ Measured (seed 0, 10 % noise, 8192-count encoders, V_max = 24 V, 20 s; max error
 t >= 4 s, RMS for t >= 10 s, "axis" = the tracked axis' Euler error, sat = fraction of periods with
 a motor at 24 V):
 
-| scenario         | controller     | max   | rms   | axis max | axis rms | sat   |
-|------------------|----------------|-------|-------|----------|----------|-------|
-| pitch            | paper          | 5.488 | 1.572 | 1.827    | 0.490    | 0     |
-| pitch            | LQR V_bias 12  | 4.059 | 1.931 | 3.793    | 1.516    | 0.596 |
-| pitch            | LQR V_bias 2   | 5.128 | 3.682 | 4.023    | 2.423    | 0.475 |
-| roll             | paper          | 5.125 | 1.470 | 0.448    | 0.132    | 0     |
-| roll             | LQR V_bias 12  | 4.480 | 1.937 | 4.202    | 1.533    | 0.589 |
-| roll             | LQR V_bias 2   | 5.959 | 3.750 | 4.789    | 2.517    | 0.468 |
-| pitch-experiment | paper          | 1.216 | 0.628 | 0.853    | 0.531    | 0     |
-| pitch-experiment | LQR V_bias 12  | 3.639 | 1.747 | 3.607    | 1.308    | 0.889 |
-| pitch-experiment | LQR V_bias 2   | 5.394 | 2.824 | 3.254    | 1.316    | 0.755 |
-| roll-experiment  | paper          | 1.616 | 0.208 | 0.437    | 0.132    | 0     |
-| roll-experiment  | LQR V_bias 12  | 3.696 | 1.827 | 3.523    | 1.335    | 0.893 |
-| roll-experiment  | LQR V_bias 2   | 6.157 | 3.337 | 2.826    | 1.448    | 0.754 |
+| scenario         | controller     | max    | rms   | axis max | axis rms | sat   |
+|------------------|----------------|--------|-------|----------|----------|-------|
+| pitch            | paper          | 5.488  | 1.572 | 1.827    | 0.490    | 0     |
+| pitch            | LQR V_bias 2   | 9.209  | 7.000 | 7.238    | 4.817    | 0.541 |
+| pitch            | LQR V_bias 12  | 5.132  | 3.565 | 4.500    | 2.831    | 0.615 |
+| roll             | paper          | 5.125  | 1.470 | 0.448    | 0.132    | 0     |
+| roll             | LQR V_bias 2   | 10.105 | 7.028 | 7.287    | 4.892    | 0.523 |
+| roll             | LQR V_bias 12  | 5.847  | 3.361 | 5.192    | 2.629    | 0.605 |
+| pitch-experiment | paper          | 1.216  | 0.628 | 0.853    | 0.531    | 0     |
+| pitch-experiment | LQR V_bias 2   | 9.905  | 5.297 | 4.334    | 2.039    | 0.754 |
+| pitch-experiment | LQR V_bias 12  | 4.759  | 2.999 | 4.234    | 2.357    | 0.874 |
+| roll-experiment  | paper          | 1.616  | 0.208 | 0.437    | 0.132    | 0     |
+| roll-experiment  | LQR V_bias 2   | 10.782 | 6.596 | 3.965    | 2.174    | 0.762 |
+| roll-experiment  | LQR V_bias 12  | 4.823  | 3.086 | 4.459    | 2.207    | 0.881 |
 
-The paper's law tracks the sine on its axis 2-10x better; the LQR holds yaw better from the
-10 deg starts (1.7 vs 5.3 deg: the paper's yaw converges slowly). The LQR's figures are set by the
-noise: its 20 Hz rate filter differentiates the 10 % quaternion noise and the rate gain
-(36-47 V s/rad) turns it into voltage chatter between 0 V and 24 V for half the periods or more.
-Without noise it tracks within 1.36 deg and touches 24 V in 0.3 % of the periods.
+The LQR is Quanser's design as setup_lab_hover.m ships it: Q = diag(150, 100, 100, 0, 20, 20),
+R = 0.01 I4, V_bias = 2 V (the default); the 12 V rows are the same gain with a non-default bias.
+The paper's law tracks the sine on its axis 2.5-16x better. From the 10 deg starts the LQR holds
+yaw better than the paper's law only with the 12 V bias (2.9-3.0 vs 5.1-5.3 deg); at 2 V it does
+worse (7.0-7.2 deg). The LQR's figures are set by the noise: its 20 Hz rate filter differentiates
+the 10 % quaternion noise and the rate gains (31-34 V s/rad) turn it into voltage chatter between
+0 V and 24 V for half the periods or more; clipped at 0 V a 2 V bias leaves that chatter lopsided.
+Without noise it tracks within 2.36 deg and touches 24 V in 0.03 % of the periods (2 V).
 """
 
 import dataclasses
@@ -43,18 +46,19 @@ SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment")
 AXIS = {"roll": 0, "pitch": 1}
 MAX_LOWER = 0.7  # and not far better than measured: a change that makes it much better is news too
 SAT_BAND = 0.05  # |saturated fraction - measured|; seeds 0, 5, 7 spread by <= 0.03
+DEFAULT_BIAS = RunConfig().lqr.bias_voltage  # 2 V, Quanser's; the 12 V rows are a non-default comparison
 
 # (scenario, V_bias): (measured, bound) of max error (t >= 4 s), RMS (t >= 10 s), the tracked
 # axis' max and RMS, and the measured saturated fraction; bounds ~15 % above the measured figure
 BOUNDS = {
-    ("pitch", 12.0): dict(max=(4.059, 4.67), rms=(1.931, 2.23), axis_max=(3.793, 4.37), axis_rms=(1.516, 1.75), sat=0.5963),
-    ("pitch", 2.0): dict(max=(5.128, 5.90), rms=(3.682, 4.24), axis_max=(4.023, 4.63), axis_rms=(2.423, 2.79), sat=0.4747),
-    ("roll", 12.0): dict(max=(4.480, 5.16), rms=(1.937, 2.23), axis_max=(4.202, 4.84), axis_rms=(1.533, 1.77), sat=0.5888),
-    ("roll", 2.0): dict(max=(5.959, 6.86), rms=(3.750, 4.32), axis_max=(4.789, 5.51), axis_rms=(2.517, 2.90), sat=0.4684),
-    ("pitch-experiment", 12.0): dict(max=(3.639, 4.19), rms=(1.747, 2.01), axis_max=(3.607, 4.15), axis_rms=(1.308, 1.51), sat=0.8894),
-    ("pitch-experiment", 2.0): dict(max=(5.394, 6.21), rms=(2.824, 3.25), axis_max=(3.254, 3.75), axis_rms=(1.316, 1.52), sat=0.7553),
-    ("roll-experiment", 12.0): dict(max=(3.696, 4.26), rms=(1.827, 2.11), axis_max=(3.523, 4.06), axis_rms=(1.335, 1.54), sat=0.8927),
-    ("roll-experiment", 2.0): dict(max=(6.157, 7.09), rms=(3.337, 3.84), axis_max=(2.826, 3.25), axis_rms=(1.448, 1.67), sat=0.7540),
+    ("pitch", 2.0): dict(max=(9.209, 10.60), rms=(7.000, 8.05), axis_max=(7.238, 8.33), axis_rms=(4.817, 5.54), sat=0.5409),
+    ("pitch", 12.0): dict(max=(5.132, 5.91), rms=(3.565, 4.10), axis_max=(4.500, 5.18), axis_rms=(2.831, 3.26), sat=0.6153),
+    ("roll", 2.0): dict(max=(10.105, 11.63), rms=(7.028, 8.09), axis_max=(7.287, 8.39), axis_rms=(4.892, 5.63), sat=0.5234),
+    ("roll", 12.0): dict(max=(5.847, 6.73), rms=(3.361, 3.87), axis_max=(5.192, 5.98), axis_rms=(2.629, 3.03), sat=0.6053),
+    ("pitch-experiment", 2.0): dict(max=(9.905, 11.40), rms=(5.297, 6.10), axis_max=(4.334, 4.99), axis_rms=(2.039, 2.35), sat=0.7539),
+    ("pitch-experiment", 12.0): dict(max=(4.759, 5.48), rms=(2.999, 3.45), axis_max=(4.234, 4.87), axis_rms=(2.357, 2.72), sat=0.8737),
+    ("roll-experiment", 2.0): dict(max=(10.782, 12.40), rms=(6.596, 7.59), axis_max=(3.965, 4.56), axis_rms=(2.174, 2.51), sat=0.7624),
+    ("roll-experiment", 12.0): dict(max=(4.823, 5.55), rms=(3.086, 3.55), axis_max=(4.459, 5.13), axis_rms=(2.207, 2.54), sat=0.8807),
 }  # fmt: skip
 KEYS = sorted(BOUNDS)
 
@@ -124,7 +128,8 @@ def test_lqr_tracking_error_within_bounds(key):
 @pytest.mark.parametrize("factor", [100.0, 0.01])
 @pytest.mark.parametrize("key", KEYS, ids=_id)
 def test_bounds_catch_scaled_weights(key, factor):
-    # q_diag x 100: angle gains x 10, rate gains x 5.5-8.9; x 0.01: x 0.1 and x 0.18-0.28
+    # q_diag x 100: angle gains x 10, yaw-rate gain x 3.2, pitch and roll rate gains x 9.3; x 0.01:
+    # x 0.1, x 0.32 and x 0.15 (the yaw-rate weight stays 0)
     q = RunConfig().lqr.q_diag
     r = simulate(lqr_config(*key, q_diag=tuple(factor * v for v in q)))
     assert not within_bounds(r, key)
@@ -143,8 +148,9 @@ def _with_gain(config, change) -> LqrController:
 @pytest.mark.parametrize("factor", [10.0, 0.1])
 @pytest.mark.parametrize("key", KEYS, ids=_id)
 def test_bounds_catch_a_10x_gain_error(key, factor):
-    # x 10 saturates nearly every period; x 0.1 tracks *better* under this noise (2.6 deg) and
-    # hardly saturates: caught by the lower limit and the saturation band
+    # x 10 saturates nearly every period; x 0.1 at 2 V leaves the motors too weak (34-44 deg); at 12 V
+    # it tracks a little *better* under this noise (4.5-5.2 deg) and hardly saturates: caught by the
+    # saturation band
     config = lqr_config(*key)
     r = simulate(config, controller=_with_gain(config, lambda k: factor * k))
     assert not within_bounds(r, key)
@@ -164,14 +170,15 @@ def test_bounds_catch_a_rotor_mapping_error(key, mapping):
     rows = list(MAPPING_ERRORS[mapping])
     r = simulate(config, controller=_with_gain(config, lambda k: k[rows]))
     assert not within_bounds(r, key)
-    assert r.status is not ExitStatus.COMPLETED or compute(r).max_error_deg > 30.0  # measured 37-48 deg
+    assert r.status is not ExitStatus.COMPLETED or compute(r).max_error_deg > 30.0  # measured 37-50 deg
 
 
 def test_a_gain_copied_through_the_controller_interface_is_the_config_run():
     # the failure tests above run through simulate(config, controller=...): unchanged K gives the config's rows
-    config = lqr_config("pitch", 12.0)
+    config = lqr_config("pitch", DEFAULT_BIAS)
     r = simulate(config, controller=_with_gain(config, lambda k: k))
-    np.testing.assert_array_equal(r.raw, lqr_run(("pitch", 12.0)).raw)
+    np.testing.assert_array_equal(r.raw, lqr_run(("pitch", DEFAULT_BIAS)).raw)
+    assert config.lqr == RunConfig().lqr  # the default LQR, as Quanser ships it
 
 
 # --- the comparison with the paper's law ------------------------------------------------------
@@ -182,40 +189,43 @@ def test_paper_law_tracks_its_axis_better_than_the_lqr_under_noise(scenario):
     paper = paper_run(scenario, 10.0 if scenario in ("pitch", "roll") else 0.0)
     assert paper.config.scenario == ScenarioParams.preset(scenario)
     _, paper_axis, _ = _figures(paper)
-    for bias in (12.0, 2.0):
+    for bias in (2.0, 12.0):
         _, lqr_axis, _ = _figures(lqr_run((scenario, bias)))
-        assert 1.5 * paper_axis < lqr_axis  # measured ratios 2.08 (pitch, 12 V) to 10.7 (roll, 2 V)
+        assert 1.5 * paper_axis < lqr_axis  # measured ratios 2.46 (pitch, 12 V) to 16.3 (roll, 2 V)
     assert compute(paper).saturated_fraction == 0.0
 
 
 @pytest.mark.parametrize("scenario", ["pitch", "roll"])
-def test_lqr_holds_yaw_better_from_the_10_deg_start(scenario):
+def test_lqr_holds_yaw_from_the_10_deg_start_better_than_the_paper_only_at_12_v(scenario):
     paper_yaw = compute(paper_run(scenario, 10.0)).max_axis_error_deg[2]
-    lqr_yaw = compute(lqr_run((scenario, 12.0))).max_axis_error_deg[2]
-    assert lqr_yaw < 0.5 * paper_yaw  # measured 1.66 vs 5.33 (pitch), 1.71 vs 5.12 (roll)
+    at_12 = compute(lqr_run((scenario, 12.0))).max_axis_error_deg[2]
+    at_2 = compute(lqr_run((scenario, 2.0))).max_axis_error_deg[2]
+    assert at_12 < 0.7 * paper_yaw  # measured 2.93 vs 5.33 (pitch), 3.03 vs 5.12 (roll)
+    assert at_2 > 1.15 * paper_yaw  # measured 7.03 (pitch), 7.18 (roll)
 
 
-def test_noise_is_what_drives_the_lqr_into_saturation():
-    config = lqr_config("pitch", 12.0)
+@pytest.mark.parametrize("bias,quiet_max,quiet_sat", [(2.0, 2.359, 0.0003), (12.0, 2.342, 0.0017)])
+def test_noise_is_what_drives_the_lqr_into_saturation(bias, quiet_max, quiet_sat):
+    config = lqr_config("pitch", bias)
     quiet = simulate(dataclasses.replace(config, sensor=dataclasses.replace(config.sensor, noise=0.0)))
     m = compute(quiet)
-    assert m.saturated_fraction < 0.01  # measured 0.0031
-    assert m.max_error_deg < 1.5  # measured 1.355
-    assert compute(lqr_run(("pitch", 12.0))).saturated_fraction > 0.5
+    assert m.saturated_fraction < 0.01  # measured: quiet_sat
+    assert 0.7 * quiet_max < m.max_error_deg < 1.15 * quiet_max  # the lag of a zero desired rate
+    assert compute(lqr_run(("pitch", bias))).saturated_fraction > 0.45  # measured 0.54 (2 V), 0.62 (12 V)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_the_command_rate_limit_does_not_act_on_the_papers_references(scenario):
     """Their references move at 5 deg/s at most, far below Quanser's 60 deg/s: the run with the
     limit is the run without it, to the bit."""
-    limited = lqr_run((scenario, 12.0))
-    free = simulate(lqr_config(scenario, 12.0, command_rate_limit_deg_s=float("inf")))
+    limited = lqr_run((scenario, DEFAULT_BIAS))
+    free = simulate(lqr_config(scenario, DEFAULT_BIAS, command_rate_limit_deg_s=float("inf")))
     np.testing.assert_array_equal(limited.raw, free.raw)
 
 
 def test_the_command_rate_limit_shapes_a_fast_reference():
     fast = ScenarioParams(name="custom", track_axis="pitch", amplitude_deg=20.0, frequency=10.0, duration=4.0)  # 200 deg/s peaks
-    config = dataclasses.replace(lqr_config("pitch", 12.0), scenario=fast)
+    config = dataclasses.replace(lqr_config("pitch", DEFAULT_BIAS), scenario=fast)
     limited = simulate(config)
     free = simulate(dataclasses.replace(config, lqr=dataclasses.replace(config.lqr, command_rate_limit_deg_s=float("inf"))))
     dt = config.rates.control_dt

@@ -18,6 +18,7 @@ DEFAULT = L.LqrParams()
 # non-uniform weights break the per-axis decoupling, so the general path is exercised too
 SKEWED = L.LqrParams(q_diag=(300.0, 500.0, 200.0, 10.0, 30.0, 15.0), r_diag=(0.01, 0.02, 0.005, 0.03))
 UNLIMITED = L.LqrParams(command_rate_limit_deg_s=math.inf)
+NO_RATE_WEIGHTS = L.LqrParams(q_diag=(150.0, 100.0, 100.0, 0.0, 0.0, 0.0))  # Q semi-definite on every rate
 
 
 def q_of(roll, pitch, yaw):
@@ -64,27 +65,125 @@ def test_gain_equals_hamiltonian_eigenvector_solution(lqr):
     assert rel_err(L.gain_matrix(lqr), k_ref) < 1e-8
 
 
-def test_gain_equals_closed_form_and_scipy():
+def test_gain_equals_closed_form():
+    assert rel_err(L.gain_matrix(DEFAULT), closed_form_gain(DEFAULT)) < 1e-8
+    assert rel_err(L.gain_matrix(NO_RATE_WEIGHTS), closed_form_gain(NO_RATE_WEIGHTS)) < 1e-8
+
+
+@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED, NO_RATE_WEIGHTS], ids=["default", "skewed", "no-rate-weights"])
+def test_gain_and_riccati_solution_equal_scipy_and_solve_the_riccati_equation(lqr):
     from scipy.linalg import solve_continuous_are
 
-    assert rel_err(L.gain_matrix(DEFAULT), closed_form_gain(DEFAULT)) < 1e-8
-    a, b = L.linear_model(SKEWED)
-    p = solve_continuous_are(a, b, np.diag(SKEWED.q_diag), np.diag(SKEWED.r_diag))
-    assert rel_err(L.gain_matrix(SKEWED), np.diag(1 / np.array(SKEWED.r_diag)) @ b.T @ p) < 1e-8
+    a, b = L.linear_model(lqr)
+    q, r = np.diag(lqr.q_diag), np.diag(lqr.r_diag)
+    p_ref = solve_continuous_are(a, b, q, r)
+    p = L.riccati_solution(lqr)
+    assert rel_err(p, p_ref) < 1e-8
+    assert rel_err(L.gain_matrix(lqr), np.linalg.solve(r, b.T @ p_ref)) < 1e-8
+    residual = a.T @ p + p @ a - p @ b @ np.linalg.solve(r, b.T @ p) + q
+    assert np.abs(residual).max() < 1e-9 * np.abs(q).max()
+    np.testing.assert_array_equal(p, p.T)
+    assert np.linalg.eigvalsh(p).min() > 0  # detectable: P is positive definite even with Q only semi-definite
+
+
+def test_default_weights_are_quansers_and_semi_definite():
+    assert DEFAULT.q_diag == (150.0, 100.0, 100.0, 0.0, 20.0, 20.0)  # setup_lab_hover.m: no yaw-rate weight
+    assert DEFAULT.r_diag == (0.01,) * 4 and DEFAULT.bias_voltage == 2.0
 
 
 def test_default_gain_values_and_inertia():
     jy, jp, jr = DEFAULT.inertia
     assert jp == jr == pytest.approx(0.05522, rel=1e-3) and jy == pytest.approx(0.11045, rel=1e-3)  # Quanser's manual
     k = L.gain_matrix(DEFAULT)
-    # front row: yaw, pitch, roll, yaw rate, pitch rate, roll rate (Quanser's coordinates)
-    np.testing.assert_allclose(k[0], [-111.80, 132.29, 0.0, -47.064, 36.227, 0.0], rtol=1e-4, atol=1e-9)
+    # front row: yaw, pitch, roll, yaw rate, pitch rate, roll rate (Quanser's coordinates); the angle
+    # gains are sqrt(q / r) / 2 (yaw, four motors) and sqrt(q / r) / sqrt(2) (pitch, two motors)
+    np.testing.assert_allclose(k[0], [-61.237, 70.711, 0.0, -30.649, 34.161, 0.0], rtol=1e-4, atol=1e-9)
+    assert k[0, 0] == pytest.approx(-math.sqrt(150.0 / 0.01) / 2, rel=1e-10)
+    assert k[0, 1] == pytest.approx(math.sqrt(100.0 / 0.01) / math.sqrt(2), rel=1e-10)
 
 
-@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED], ids=["default", "skewed"])
+def test_default_closed_loop_poles():
+    poles = np.sort_complex(L.closed_loop_poles(DEFAULT))
+    # yaw: no rate weight, so the double integrator's LQR poles sit at 45 deg (damping 0.707);
+    # pitch and roll: one slow and one fast real pole each
+    np.testing.assert_allclose(poles, [-26.689, -26.689, -2.2440, -2.2440, -1.9980 - 1.9980j, -1.9980 + 1.9980j], rtol=1e-4)
+
+
+@pytest.mark.parametrize("lqr", [DEFAULT, SKEWED, NO_RATE_WEIGHTS], ids=["default", "skewed", "no-rate-weights"])
 def test_closed_loop_is_hurwitz(lqr):
-    poles = L.closed_loop_poles(lqr)
+    a, b = L.linear_model(lqr)
+    poles = np.linalg.eigvals(a - b @ L.gain_matrix(lqr))
+    np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(L.closed_loop_poles(lqr)), rtol=1e-12)
     assert poles.size == 6 and poles.real.max() < -1.0
+
+
+# --- which weights have a stabilising solution --------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "q_diag",
+    [(150.0, 100.0, 100.0, 0.0, 20.0, 20.0), (150.0, 100.0, 100.0, 0.0, 0.0, 0.0), (1.0, 1.0, 1.0, 0.0, 0.0, 20.0)],
+)
+def test_semi_definite_q_with_every_angle_weighted_is_accepted(q_diag):
+    lqr = L.LqrParams(q_diag=q_diag)
+    assert L.closed_loop_poles(lqr).real.max() < 0
+    L.LqrController(lqr, DT)
+
+
+@pytest.mark.parametrize(
+    "q_diag,mode",
+    [
+        ((0.0, 100.0, 100.0, 0.0, 20.0, 20.0), "yaw"),  # no yaw angle weight: yaw drifts unseen by the cost
+        ((0.0, 100.0, 100.0, 20.0, 20.0, 20.0), "yaw"),  # a rate weight does not make the angle detectable
+        ((150.0, 0.0, 100.0, 20.0, 20.0, 20.0), "pitch"),
+        ((150.0, 100.0, 0.0, 20.0, 20.0, 20.0), "roll"),
+        ((0.0,) * 6, "yaw, pitch, roll"),
+    ],
+)
+def test_undetectable_q_is_refused_naming_the_mode(q_diag, mode):
+    lqr = L.LqrParams(q_diag=q_diag)  # a valid Q >= 0: the design, not the parameter check, refuses it
+    for build in (L.gain_matrix, L.riccati_solution, lambda p: L.LqrController(p, DT)):
+        with pytest.raises(ParameterError) as err:
+            build(lqr)
+        assert err.value.key == "lqr.q_diag"
+        message = str(err.value)
+        assert "\n" not in message and "not detectable" in message and f"({mode})" in message, message
+
+
+def test_check_design_refuses_an_unstabilisable_model():
+    a, b = L.linear_model(DEFAULT)
+    q = np.diag(DEFAULT.q_diag)
+    L.check_design(a, b, q)
+    unreachable = b.copy()
+    unreachable[3] = 0.0  # kt = 0: no motor moves yaw
+    with pytest.raises(ParameterError) as err:
+        L.check_design(a, unreachable, q)
+    assert err.value.key == "lqr.q_diag" and "not stabilisable" in str(err.value) and "yaw" in str(err.value)
+    # a stable mode the motors cannot reach is stabilisable: no refusal
+    damped = a.copy()
+    damped[3, 3] = -1.0
+    damped[0, 0] = -1.0
+    L.check_design(damped, unreachable, q)
+
+
+def test_check_design_refuses_an_indefinite_q():
+    a, b = L.linear_model(DEFAULT)
+    q = np.diag(DEFAULT.q_diag)
+    q[0, 1] = q[1, 0] = 1000.0  # diagonal >= 0, yet not semi-definite
+    with pytest.raises(ParameterError) as err:
+        L.check_design(a, b, q)
+    assert err.value.key == "lqr.q_diag" and "not positive semi-definite" in str(err.value)
+
+
+def test_check_design_sees_a_mode_only_a_cross_weight_makes_detectable():
+    # Q = c c^T with c = yaw + yaw rate: rank 1, yet every unstable mode of yaw is seen (general Q, not just diagonal)
+    a, b = L.linear_model(DEFAULT)
+    c = np.zeros(6)
+    c[[0, 3]] = 1.0
+    q = np.diag([0.0, 100.0, 100.0, 0.0, 20.0, 20.0]) + np.outer(c, c)
+    L.check_design(a, b, q)
+    with pytest.raises(ParameterError, match=r"\(yaw\)"):
+        L.check_design(a, b, np.diag([0.0, 100.0, 100.0, 1.0, 20.0, 20.0]))
 
 
 def test_gain_is_cached_and_read_only():
@@ -182,11 +281,11 @@ def test_zero_error_commands_bias_on_every_motor():
     ctl = controller()
     for _ in range(3):
         cmd, _ = run_step(ctl, IDENTITY, IDENTITY)
-        np.testing.assert_array_equal(cmd, [12.0] * 4)
+        np.testing.assert_array_equal(cmd, [2.0] * 4)
     ctl = controller()
     q = q_of(0.1, -0.2, 3.0)
     cmd, _ = run_step(ctl, q, q)
-    np.testing.assert_allclose(cmd, [12.0] * 4, atol=1e-12)
+    np.testing.assert_allclose(cmd, [2.0] * 4, atol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -303,7 +402,7 @@ def test_plain_python_protocol_returns_voltages_then_internals():
     assert ctl.initial_state() is not state
     out = ctl.step(q_of(0.0, 0.02, 0.0), IDENTITY)
     assert len(out) == 4 + len(ctl.internal_names)
-    assert out[2] < 12.0 < out[0]  # rotor 1 up, rotor 3 down against positive pitch
+    assert out[2] < 2.0 < out[0]  # rotor 1 up, rotor 3 down against positive pitch
     assert out[4 + ctl.internal_names.index("pitch_meas_rad")] == pytest.approx(0.02)
     assert ctl.signal_names[3:] == ctl.internal_names
     ctl.reset()
@@ -354,8 +453,11 @@ def test_the_reference_moves_at_most_at_the_command_rate_limit_and_is_exact_belo
         ("jm", -1e-6, "lqr.jm"),
         ("bias_voltage", True, "lqr.bias_voltage"),
         ("q_diag", (1.0,) * 5, "lqr.q_diag"),
-        ("q_diag", (1.0, 1.0, 0.0, 1.0, 1.0, 1.0), "lqr.q_diag[2]"),
+        ("q_diag", (1.0, 1.0, -1e-9, 1.0, 1.0, 1.0), "lqr.q_diag[2]"),
+        ("q_diag", (1.0, 1.0, 1.0, float("nan"), 1.0, 1.0), "lqr.q_diag[3]"),
+        ("q_diag", (1.0, 1.0, 1.0, 1.0, float("inf"), 1.0), "lqr.q_diag[4]"),
         ("r_diag", "abcd", "lqr.r_diag"),
+        ("r_diag", (0.01, 0.0, 0.01, 0.01), "lqr.r_diag[1]"),
         ("filter_cutoff_hz", 0, "lqr.filter_cutoff_hz"),
         ("filter_damping", float("inf"), "lqr.filter_damping"),
         ("command_rate_limit_deg_s", 0.0, "lqr.command_rate_limit_deg_s"),
@@ -369,5 +471,33 @@ def test_params_reject_bad_values(field, value, key):
 
 
 def test_params_accept_lists_and_stay_hashable():
-    p = L.LqrParams(q_diag=[500, 350, 350, 20, 20, 20], r_diag=[0.01] * 4)
+    p = L.LqrParams(q_diag=[150, 100, 100, 0, 20, 20], r_diag=[0.01] * 4)
     assert p == DEFAULT and hash(p) == hash(DEFAULT)
+    assert L.LqrParams(q_diag=[150, 100, 100, -0.0, 20, 20]).q_diag[3] == 0.0  # -0.0 is a zero weight
+
+
+@pytest.mark.parametrize(
+    "q_diag,words",
+    [
+        ("[0.0, 100.0, 100.0, 0.0, 20.0, 20.0]", "lqr.q_diag: (A, Q^1/2) is not detectable"),
+        ("[150.0, 100.0, 100.0, -1.0, 20.0, 20.0]", "lqr.q_diag[3]: expected a finite number >= 0"),
+    ],
+)
+def test_command_line_refuses_bad_weights_in_one_line(tmp_path, capsys, q_diag, words):
+    from hover_twin.cli import main
+
+    cfg = tmp_path / "lqr.toml"
+    cfg.write_text(f'[controller]\nname = "lqr"\n[lqr]\nq_diag = {q_diag}\n[scenario]\nduration = 0.1\n')
+    assert main(["run", "--config", str(cfg)]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hover-twin: error: ") and words in lines[0], captured.err
+
+
+def test_command_line_runs_quansers_semi_definite_weights(tmp_path, capsys):
+    from hover_twin.cli import main
+
+    cfg = tmp_path / "lqr.toml"
+    cfg.write_text('[controller]\nname = "lqr"\n[lqr]\nq_diag = [150.0, 100.0, 100.0, 0.0, 20.0, 20.0]\n[scenario]\nduration = 0.1\n')
+    assert main(["run", "--config", str(cfg)]) == 0
+    assert "V_bias 2 V" in capsys.readouterr().out

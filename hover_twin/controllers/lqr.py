@@ -68,16 +68,69 @@ def twin_input_matrix(lqr: LqrParams) -> np.ndarray:
     return np.diag(STATE_SIGN) @ b[:, list(MOTOR_OF_ROTOR)]
 
 
+STATE_NAMES = ("yaw", "pitch", "roll", "yaw rate", "pitch rate", "roll rate")  # Quanser's state order
+
+
+def _null_space(m: np.ndarray) -> np.ndarray:
+    """Rows spanning the right null space of m (numerical rank by the usual SVD tolerance)."""
+    _, s, vh = np.linalg.svd(m)
+    rank = int(np.sum(s > max(m.shape) * np.finfo(float).eps * max(1.0, s[0])))
+    return vh[rank:]
+
+
+def _modes(null: np.ndarray) -> str:
+    """The states the null vectors of a PBH test move, by name."""
+    v = np.abs(null).max(axis=0)
+    return ", ".join(STATE_NAMES[i] for i in np.flatnonzero(v > 0.1 * v.max()))
+
+
+def check_design(a: np.ndarray, b: np.ndarray, q: np.ndarray) -> None:
+    """Refuse weights without a stabilising Riccati solution: Q must be positive semi-definite,
+    (A, B) stabilisable and (A, Q^1/2) detectable, checked by the Popov-Belevitch-Hautus test at
+    every eigenvalue lambda of A with Re(lambda) >= 0: rank [A - lambda I, B] = n and
+    rank [A - lambda I; Q^1/2] = n. One ParameterError naming ``lqr.q_diag`` otherwise."""
+    n = a.shape[0]
+    w, v = np.linalg.eigh(0.5 * (q + q.T))
+    if w.min() < -1e-12 * max(1.0, abs(w).max()):
+        raise ParameterError("lqr.q_diag", f"Q is not positive semi-definite (eigenvalue {w.min():g})")
+    q_half = v @ np.diag(np.sqrt(np.clip(w, 0.0, None))) @ v.T
+    # the eigenvalues of a defective A (here all 0, in Jordan blocks) come out up to ~sqrt(eps) off
+    tol = math.sqrt(np.finfo(float).eps) * max(1.0, np.linalg.norm(a, 1))
+    for lam in np.linalg.eigvals(a):
+        if lam.real < -tol:
+            continue
+        shifted = a - lam * np.eye(n)
+        # rank [A - lambda I, B] < n: a left null vector, the right null space of the conjugate transpose
+        unreachable = _null_space(np.hstack([shifted, b]).conj().T)
+        if len(unreachable):
+            # no weight can fix this: the model constants (kf, kt, arm_length, ...) leave a mode unreachable
+            raise ParameterError(
+                "lqr.q_diag",
+                f"no stabilising LQR for this model: (A, B) is not stabilisable, the motors cannot move "
+                f"the mode at lambda = {lam.real + 0.0:g} ({_modes(unreachable)}); check kf, kt, arm_length",
+            )
+        unseen = _null_space(np.vstack([shifted, q_half]))
+        if len(unseen):
+            raise ParameterError(
+                "lqr.q_diag",
+                f"(A, Q^1/2) is not detectable: Q gives no weight to the mode at lambda = {lam.real + 0.0:g} "
+                f"({_modes(unseen)}); each angle needs a weight > 0",
+            )
+
+
 @functools.lru_cache(maxsize=32)
-def _gain_matrix(lqr: LqrParams) -> np.ndarray:
-    # Laub's method: P from the ordered real Schur form of the Hamiltonian. Not
-    # scipy.linalg.solve_continuous_are: it leaves OpenBLAS worker threads spinning for 0.1 s
-    # (as discretize.py notes for expm); the ordered Schur form here does not.
+def _solution(lqr: LqrParams) -> tuple[np.ndarray, np.ndarray]:
+    # Laub's method: P from the ordered real Schur form of the Hamiltonian; valid for Q >= 0 with
+    # (A, B) stabilisable and (A, Q^1/2) detectable (then the Hamiltonian has no imaginary
+    # eigenvalue and exactly n stable ones). Not scipy.linalg.solve_continuous_are: it leaves
+    # OpenBLAS worker threads spinning for 0.1 s (as discretize.py notes for expm); the ordered
+    # Schur form here does not.
     from scipy.linalg import schur
 
     a, b = linear_model(lqr)
     r_inv = np.diag(1.0 / np.array(lqr.r_diag))
     q = np.diag(lqr.q_diag)
+    check_design(a, b, q)
     h = np.block([[a, -b @ r_inv @ b.T], [-q, -a.T]])
     try:
         _, u, n_stable = schur(h, output="real", sort="lhp")
@@ -89,13 +142,19 @@ def _gain_matrix(lqr: LqrParams) -> np.ndarray:
     p = np.linalg.solve(u11.T, u21.T).T  # P = U21 U11^-1
     p = 0.5 * (p + p.T)
     k = r_inv @ b.T @ p
-    k.flags.writeable = False  # cached and shared
-    return k
+    p.flags.writeable = False  # cached and shared
+    k.flags.writeable = False
+    return p, k
+
+
+def riccati_solution(lqr: LqrParams) -> np.ndarray:
+    """P (6x6), the stabilising solution of A^T P + P A - P B R^-1 B^T P + Q = 0 (Quanser's coordinates). Read-only."""
+    return _solution(lqr)[0]
 
 
 def gain_matrix(lqr: LqrParams) -> np.ndarray:
     """K (4x6) in Quanser's coordinates, V per rad and V per rad/s: V = V_bias + K (x_d - x). Read-only."""
-    return _gain_matrix(lqr)
+    return _solution(lqr)[1]
 
 
 def twin_gain_matrix(lqr: LqrParams) -> np.ndarray:
