@@ -36,12 +36,12 @@ sys.path.insert(0, str(ROOT))
 
 from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.gains import scale_sweep  # noqa: E402
-from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
+from hover_twin.params import ControllerParams, LqrParams, RunConfig  # noqa: E402
 from hover_twin.sweep import SweepSettings, execute, plan  # noqa: E402
 from hover_twin.sweep.vary import Axis  # noqa: E402
 
 CONTROLLERS = ("paper", "lqr")
-LABELS = {"paper": "paper (quaternion output feedback)", "lqr": "Quanser LQR (V_bias 12 V)"}
+LABELS = {"paper": "paper (quaternion output feedback)", "lqr": f"Quanser LQR (V_bias {LqrParams().bias_voltage:g} V)"}
 SCENARIOS = ("pitch-experiment", "roll-experiment")
 LIMIT_DEG = 5.0  # a run "leaves" the test when its max error angle after 4 s exceeds this
 TORQUE_GRID = (0.0, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)  # N m
@@ -86,7 +86,8 @@ def breaking_point(table: dict, controller: str, values) -> object | None:
 
 
 def torque_break(base: RunConfig, controller: str, axis: int, seeds: int) -> tuple[float, float]:
-    """(largest torque held, smallest torque that broke) on one body axis, by grid then bisection."""
+    """(largest torque held, smallest torque that broke) on one body axis, by grid then bisection;
+    (nan, 0) when the controller is broken without any torque."""
 
     def fails(torque: float) -> bool:
         t = [0.0, 0.0, 0.0]
@@ -96,6 +97,8 @@ def torque_break(base: RunConfig, controller: str, axis: int, seeds: int) -> tup
         rows = execute(plan(config, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, vary=vary))
         return any(broken(r) for r in rows)
 
+    if fails(0.0):
+        return math.nan, 0.0
     held, broke = 0.0, math.inf
     for torque in TORQUE_GRID[1:]:
         if fails(torque):
@@ -110,6 +113,14 @@ def torque_break(base: RunConfig, controller: str, axis: int, seeds: int) -> tup
             else:
                 held = mid
     return held, broke
+
+
+def _diag(values) -> str:
+    return "diag(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
+def _held(torque: float) -> str:
+    return "broken without any change" if math.isnan(torque) else f"{torque:.3g} N m"
 
 
 def fmt(v, digits=3) -> str:
@@ -206,10 +217,25 @@ def main(argv=None) -> int:
         "step on the other tilt axis) with 10 % quaternion noise and 8192-count encoders unless the axis changes them.",
         f"A run is *broken* when it faults, diverges or its max error angle after 4 s exceeds {LIMIT_DEG:g} deg; RMS is over",
         "t >= 10 s, max over t >= 4 s (both the worst over scenarios and seeds), sat the mean fraction of periods with a",
-        "motor at 24 V. The LQR is Quanser's design (setup_lab_hover.m) with V_bias = 12 V, on the twin's V^2 thrust.",
+        f"motor at 24 V. The LQR is Quanser's design as setup_lab_hover.m ships it, Q = {_diag(base.lqr.q_diag)}, R = {_diag(base.lqr.r_diag)},",
+        f"V_bias = {base.lqr.bias_voltage:g} V (the twin's defaults), on the twin's V^2 thrust.",
         "",
     ]
     headline: list[tuple[str, str, str]] = []
+
+    # the unchanged configuration: a controller already broken here breaks at the first value of every
+    # axis below whose first value is "no change", which says nothing about that axis
+    nominal = run_axis(base, "sensor.noise", (base.sensor.noise,), args.seeds)
+    nominal = {c: nominal[(c, base.sensor.noise)] for c in CONTROLLERS}
+    report += ["## Without any change", "",
+               "| | " + " | ".join(f"{c}: RMS / max / sat" for c in CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS),
+               "| nominal | " + " | ".join(f"{nominal[c]['rms']:.2f} / {nominal[c]['max']:.2f} deg / {100 * nominal[c]['sat']:.1f} %"
+                                        + (" (broken)" if nominal[c]["broken"] else "") for c in CONTROLLERS) + " |", ""]  # fmt: skip
+    for c in CONTROLLERS:
+        if nominal[c]["broken"]:
+            report.append(f"{c} is broken without any change (max error {nominal[c]['max']:.2f} deg after 4 s): below, each axis")
+            report.append("that starts from the unchanged configuration reports it as such, not as a breaking point.")
+            report.append("")
 
     # (a) B scale
     scale = {}
@@ -250,15 +276,22 @@ def main(argv=None) -> int:
         b = dataclasses.replace(base, disturbance=dataclasses.replace(base.disturbance, gust_time_constant=0.5)) if tag == "d" else base
         table = run_axis(b, key, values, args.seeds)
         report += [f"## {title}", ""] + axis_table(key, unit, values, table)
+        from_nominal = tag != "b"  # every axis but the noise starts from the unchanged configuration
         for c in CONTROLLERS:
             bp = breaking_point(table, c, values)
-            report.append(f"\n{c}: breaks at {key} = {bp if bp is not None else 'none of the values tried'}.")
+            if from_nominal and nominal[c]["broken"]:
+                report.append(f"\n{c}: broken without any change.")
+            else:
+                report.append(f"\n{c}: breaks at {key} = {bp if bp is not None else 'none of the values tried'}.")
         last = values[-1][0] if isinstance(values[-1], tuple) else values[-1]
         cells = []
         for c in CONTROLLERS:
             bp = breaking_point(table, c, values)
             bp = bp[0] if isinstance(bp, tuple) else bp
-            cells.append(f"breaks at {bp:g} {unit}".rstrip() if bp is not None else f"holds to {last:g} {unit}".rstrip())
+            if from_nominal and nominal[c]["broken"]:
+                cells.append("broken without any change")
+            else:
+                cells.append(f"breaks at {bp:g} {unit}".rstrip() if bp is not None else f"holds to {last:g} {unit}".rstrip())
         headline.append((title[4:], *cells))
         xs = [v[0] if isinstance(v, tuple) else v for v in values]
         keyed = {(c, x): table[(c, v)] for c in CONTROLLERS for v, x in zip(values, xs)}
@@ -277,9 +310,9 @@ def main(argv=None) -> int:
         for c in CONTROLLERS:
             held, broke = torque_break(base, c, axis, args.seeds)
             torque_rows[(c, axis)] = (held, broke)
-            cells.append(f"{held:.3g} / {broke:.3g} N m")
+            cells.append("broken without any torque" if math.isnan(held) else f"{held:.3g} / {broke:.3g} N m")
         report.append(f"| {name} | " + " | ".join(cells) + " |")
-        headline.append((f"body torque {name} held", *(f"{torque_rows[(c, axis)][0]:.3g} N m" for c in CONTROLLERS)))
+        headline.append((f"body torque {name} held", *(_held(torque_rows[(c, axis)][0]) for c in CONTROLLERS)))
     plot_bars(args.out / "robustness_c_torque.png", "(c) Largest constant body torque held [N m]", ("x (roll)", "y (pitch)", "z (yaw)"),
               {c: [torque_rows[(c, a)][0] for a in range(3)] for c in CONTROLLERS})  # fmt: skip
     report += ["", "![(c) torques](robustness_c_torque.png)", ""]
@@ -318,6 +351,9 @@ def verdict(headline, scale, torque_rows) -> list[str]:
                      f"(paper {p.smallest:.3g}..{p.largest:.3g}, LQR {q.smallest:.3g}..{q.largest:.3g}).")  # fmt: skip
     for axis, name in enumerate(("x", "y", "z")):
         hp, hq = torque_rows[("paper", axis)][0], torque_rows[("lqr", axis)][0]
+        if math.isnan(hp) or math.isnan(hq):
+            lines.append(f"- Constant torque about {name}: paper {_held(hp)}, LQR {_held(hq)}.")
+            continue
         better = "paper" if hp > hq else ("LQR" if hq > hp else "neither")
         lines.append(f"- Constant torque about {name}: {better} holds more (paper {hp:.3g} N m, LQR {hq:.3g} N m).")
     for name, cp, cq in headline[1:]:
