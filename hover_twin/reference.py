@@ -14,7 +14,7 @@ from .quat import from_euler_array
 
 
 @lru_cache(maxsize=8)
-def _reference_table(path: str, stamp: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def _reference_table(path: str, stamp: tuple) -> tuple[np.ndarray, np.ndarray]:
     from .logs import read_reference
 
     log = read_reference(Path(path))
@@ -27,8 +27,11 @@ def reference_table(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
     p = Path(path)
     try:
-        st = p.stat() if p.is_file() else max((f.stat() for f in p.iterdir()), key=lambda s: s.st_mtime_ns)
-        stamp = (st.st_mtime_ns, st.st_size)
+        if p.is_file():
+            st = p.stat()
+            stamp: tuple = (st.st_mtime_ns, st.st_size)
+        else:  # every file of a folder: a file removed or replaced by an older one is a new reference too
+            stamp = tuple(sorted((f.name, s.st_mtime_ns, s.st_size) for f in p.iterdir() for s in (f.stat(),)))
     except (OSError, ValueError):
         raise LogError(f"{p}: no such reference file or folder") from None
     return _reference_table(os.fspath(p), stamp)

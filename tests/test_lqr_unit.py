@@ -201,7 +201,7 @@ def test_rotor_motor_maps_are_inverse():
     for rotor, motor in enumerate(L.MOTOR_OF_ROTOR):
         assert L.ROTOR_OF_MOTOR[motor] == rotor
     names = [L.MOTORS[m] for m in L.MOTOR_OF_ROTOR]
-    assert names == ["back", "right", "front", "left"]
+    assert names == ["back", "left", "front", "right"]  # back on +x_B, z_B up: +y_B is the right
 
 
 @pytest.mark.parametrize("lqr", [DEFAULT, SKEWED], ids=["default", "skewed"])

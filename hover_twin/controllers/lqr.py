@@ -8,10 +8,14 @@ The measured angles are the Z-Y-X Euler (gimbal) angles of the measured quaterni
 from Quanser's second-order filter H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) on each angle.
 
 Quanser's names on the twin (CONVENTIONS.md rotor table; thrust at +x pitches the twin negative):
-front = rotor 3 (-l, 0, 0), back = rotor 1 (+l, 0, 0), left = rotor 4 (0, +l, 0),
-right = rotor 2 (0, -l, 0); pitch and roll are the twin's, Quanser's yaw is minus the twin's (the
-hardware's yaw encoder counts the other way). The compiled step works in the twin's coordinates:
-K_twin = K_quanser[MOTOR_OF_ROTOR, :] diag(STATE_SIGN), so its rows are rotors 1..4.
+front = rotor 3 (-l, 0, 0), back = rotor 1 (+l, 0, 0), left = rotor 2 (0, -l, 0), right = rotor 4
+(0, +l, 0): with the back motor on +x_B and z_B up, +y_B points to the rig's right. Pitch and roll are
+the twin's (positive roll raises the right motor), Quanser's yaw is minus the twin's (the hardware's
+yaw encoder counts the other way). A real rig's log proves it: the controller fed the logged angles
+gives the logged voltages of sample_data_Vl on rotor 2 and of sample_data_Vr on rotor 4 to 0.1-0.2 V
+RMS, and 4.4 V RMS the other way round (README, "The twin against a real rig"). The compiled step
+works in the twin's coordinates: K_twin = K_quanser[MOTOR_OF_ROTOR, :] diag(STATE_SIGN), so its rows
+are rotors 1..4.
 
 Rate-estimate timing: the rate used at t_k is the filter state before it is fed theta_k, i.e. the
 exact ZOH equivalent of the continuous filter driven by the sample-and-held angle (its output has
@@ -34,8 +38,8 @@ from .discretize import zoh
 KIND = 1
 
 MOTORS = ("front", "back", "left", "right")  # Quanser's column order of B
-MOTOR_OF_ROTOR = (1, 3, 0, 2)  # twin rotor i (0-based) is Quanser motor MOTOR_OF_ROTOR[i]: back, right, front, left
-ROTOR_OF_MOTOR = (2, 0, 3, 1)  # Quanser motor m is twin rotor ROTOR_OF_MOTOR[m] (0-based): 3, 1, 4, 2
+MOTOR_OF_ROTOR = (1, 2, 0, 3)  # twin rotor i (0-based) is Quanser motor MOTOR_OF_ROTOR[i]: back, left, front, right
+ROTOR_OF_MOTOR = (2, 0, 1, 3)  # Quanser motor m is twin rotor ROTOR_OF_MOTOR[m] (0-based): 3, 1, 2, 4
 AXIS_SIGN = (-1.0, 1.0, 1.0)  # twin angle = AXIS_SIGN * Quanser angle, axes (yaw, pitch, roll)
 STATE_SIGN = AXIS_SIGN + AXIS_SIGN  # the same for the rates
 
@@ -58,7 +62,7 @@ def linear_model(lqr: LqrParams) -> tuple[np.ndarray, np.ndarray]:
     b = np.zeros((6, 4))
     b[3] = np.array([-kt, -kt, kt, kt]) / jy
     b[4] = np.array([lkf, -lkf, 0.0, 0.0]) / jp
-    b[5] = np.array([0.0, 0.0, lkf, -lkf]) / jr
+    b[5] = np.array([0.0, 0.0, -lkf, lkf]) / jr  # the right motor raises the roll
     return a, b
 
 

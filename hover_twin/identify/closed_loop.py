@@ -1,5 +1,5 @@
 """The closed-loop fit of a rig's log: the twin runs the rig's controller on the log's references,
-and the plant keys are fitted to the rig's encoder angles (simulation error, scipy least_squares).
+and the plant keys are fitted to the rig's encoder angles (simulation error, Levenberg-Marquardt).
 
 For a real rig this is the fit that holds. A rig sits in a stiction band much of the time, so the
 open-loop replay of its voltages from a fitted start state (:mod:`.fitting`) sticks or slips on a
@@ -25,7 +25,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.stats import t as student_t
 
 from .. import quat
@@ -33,10 +32,15 @@ from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
 from .parameters import Parameterization
 
-STEP = 0.1  # finite-difference step, in units of each key's scale (its factor)
-CLUSTER_S = 0.5  # blocks of the residual taken as independent for the intervals
-MAX_STEPS = 40  # least_squares' own evaluations (each Jacobian costs one batch of key-count runs besides)
-TOLERANCE = 1e-4  # xtol and ftol: the residual is quantised to encoder counts, finer steps chase rounding
+# finite-difference steps, in units of each key's scale (its factor): a coarse stage that does not feel the
+# encoder counts' roughness, then a fine one (also the intervals' Jacobian)
+STEPS = (0.3, 0.1)
+STEP = STEPS[-1]
+CLUSTER_S = 1.0  # blocks of the residual taken as independent for the intervals (a stiction phase lasts about that long)
+MAX_ITERATIONS = 25  # each: one batch for the Jacobian (one run per key), one batch of trial steps
+LINE = (0.5, 2.0, 4.0)  # multiples of the undamped step, also tried
+DAMPING = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)  # Levenberg-Marquardt's lambda, times diag(J^T J): the trial steps of an iteration
+TOLERANCE = 1e-6  # stop when the best trial lowers the cost by less than this fraction
 LEVEL = 0.95
 FAULTED_RESIDUAL_DEG = 90.0
 # first guesses (factors of the key's scale) where the base plant has 0: a rig has some friction and lag,
@@ -112,7 +116,7 @@ class ClosedLoopProblem:
         if configs:
             self.evaluations += len(configs)
             for x, result in zip(slots, run_batch(configs)):
-                self._cache[x.tobytes()] = self._residual(result.euler_meas_deg)
+                self._cache[x.tobytes()] = self._residual(result.euler_deg)
         return [self._cache[x.tobytes()] for x in xs]
 
     def _residual(self, twin_deg: np.ndarray) -> np.ndarray:
@@ -126,13 +130,57 @@ class ClosedLoopProblem:
     def fun(self, x: np.ndarray) -> np.ndarray:
         return self.residuals([np.asarray(x, dtype=float)])[0]
 
-    def jacobian(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Forward differences of STEP (backward at an upper bound), all columns in one batch."""
+    def jacobian(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float = STEP) -> np.ndarray:
+        """Slopes by least squares over steps of -2h, -h, h, 2h per key (one-sided at a bound), all runs in
+        one batch: a slope through five points averages out the encoder counts' roughness that a single
+        difference picks up."""
         x = np.asarray(x, dtype=float)
-        step = np.where(x + STEP <= hi, STEP, -STEP)
-        points = [x + np.eye(x.size)[i] * step[i] for i in range(x.size)]
+        offsets = np.array([-2.0, -1.0, 1.0, 2.0]) * h
+        points, used = [], []
+        for i in range(x.size):
+            d = offsets if x[i] - 2 * h >= lo[i] and x[i] + 2 * h <= hi[i] else (np.abs(offsets) if x[i] - 2 * h < lo[i] else -np.abs(offsets))
+            used.append(d)
+            points += [x + np.eye(x.size)[i] * di for di in d]
         f0, *fs = self.residuals([x, *points])
-        return np.column_stack([(f - f0) / h for f, h in zip(fs, step)])
+        cols, self.resolution = [], np.zeros(x.size)
+        for i, d in enumerate(used):
+            block = np.stack([fs[4 * i + j] - f0 for j in range(4)])  # (4, m)
+            slope = d @ block / float(d @ d)  # through the origin (f0) and the four points
+            cols.append(slope)
+            # what the straight line leaves: the closed loop's roughness on this key, as a change of the key
+            misfit = np.sqrt(np.mean((block - np.outer(d, slope)) ** 2, axis=0)).sum() / max(np.abs(slope).sum(), 1e-300)
+            self.resolution[i] = misfit
+        return np.column_stack(cols)
+
+
+def levenberg_marquardt(
+    problem: "ClosedLoopProblem", x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float
+) -> tuple[np.ndarray, int, str]:
+    """Levenberg-Marquardt whose trial steps (one per damping of :data:`DAMPING`, and the undamped
+    one halved) run as one batch and the best is taken: the closed loop's cost is rough on the
+    scale of an encoder count, where a trust region that trusts one prediction shrinks to nothing
+    (scipy's least_squares stopped half-way along a slope it had measured)."""
+    x = np.asarray(x0, dtype=float)
+    f = problem.fun(x)
+    cost = float(f @ f)
+    for iteration in range(1, MAX_ITERATIONS + 1):
+        jac = problem.jacobian(x, lo, hi, h)
+        a, g = jac.T @ jac, jac.T @ f
+        scale = np.diag(a).copy()
+        scale[scale <= 0] = max(float(scale.max()), 1.0) * 1e-12
+        trials = []
+        for lam in DAMPING:
+            step = np.linalg.solve(a + lam * np.diag(scale), -g)
+            trials.append(np.clip(x + step, lo, hi))
+        gauss_newton = trials[0] - x
+        trials += [np.clip(x + m * gauss_newton, lo, hi) for m in LINE]
+        costs = [float(r @ r) for r in problem.residuals(trials)]
+        best = int(np.argmin(costs))
+        if not costs[best] < cost * (1 - TOLERANCE):
+            return x, iteration, "no trial step lowered the cost"
+        x, cost = trials[best], costs[best]
+        f = problem.fun(x)
+    return x, MAX_ITERATIONS, f"stopped after {MAX_ITERATIONS} iterations"
 
 
 def start_factors(p: Parameterization) -> np.ndarray:
@@ -177,26 +225,27 @@ def fit_closed_loop(log: FlightLog, config: RunConfig, keys: tuple[str, ...], *,
     lo, hi = p.bounds()
     x0 = np.clip(start_factors(p), lo + 1e-9, hi - 1e-9)
     base = problem.residuals([np.clip(p.initial(), lo, hi)])[0].reshape(-1, 3)
+    x, iterations = x0, 0
     with single_threaded_blas():
-        res = least_squares(
-            problem.fun, x0, jac=lambda x: problem.jacobian(x, lo, hi), bounds=(lo, hi), method="trf",
-            x_scale=1.0, ftol=TOLERANCE, xtol=TOLERANCE, gtol=1e-8, max_nfev=MAX_STEPS,
-        )  # fmt: skip
-    r = problem.fun(res.x)
+        for h in STEPS:
+            x, n, message = levenberg_marquardt(problem, x, lo, hi, h)
+            iterations += n
+    r = problem.fun(x)
     if not np.isfinite(r).all() or np.abs(r).max() >= FAULTED_RESIDUAL_DEG:
         raise FitError("the closed-loop replay faulted at the optimum (diverged or a MuJoCo warning)")
-    jac = problem.jacobian(res.x, lo, hi)
+    jac = problem.jacobian(x, lo, hi)
     block = max(1, int(round(CLUSTER_S * config.rates.control_hz)))
     std_classic, std_cluster, corr, blocks = cluster_intervals(jac, r, block)
     scales = p.scales()
-    std = np.maximum(std_classic, std_cluster) * scales
+    # the statistical error and the fit's resolution on the rough cost (:meth:`ClosedLoopProblem.jacobian`) together
+    std = np.sqrt(np.maximum(std_classic, std_cluster) ** 2 + problem.resolution**2) * scales
     t = float(student_t.ppf(0.5 + LEVEL / 2, max(blocks - 1, 1)))
-    plant = p.plant(res.x)
+    plant = p.plant(x)
     rr = r.reshape(-1, 3)
     return ClosedLoopFit(
         parameterization=p,
         plant=plant,
-        estimate=res.x * scales,
+        estimate=x * scales,
         std_error=std,
         std_classic=std_classic * scales,
         std_cluster=std_cluster * scales,
@@ -210,5 +259,5 @@ def fit_closed_loop(log: FlightLog, config: RunConfig, keys: tuple[str, ...], *,
         replayed_deg=rr + problem.measured,
         evaluations=problem.evaluations,
         wall_time_s=time.perf_counter() - start,
-        message=str(res.message),
+        message=f"{message} ({iterations} iterations)",
     )

@@ -2,8 +2,8 @@
 
 Each file holds one (n, 3) or (n, 2) float64 array with time first (MAT v5, read with
 ``scipy.io.loadmat``): angles as [t, desired, measured] in degrees, voltages as [t, V]. Mapped
-onto the twin: front = rotor 3 (-x_B), back = rotor 1 (+x_B), left = rotor 4 (+y_B), right =
-rotor 2 (-y_B); roll and pitch as logged; yaw negated (Quanser's yaw encoder counts the other way).
+onto the twin: front = rotor 3 (-x_B), back = rotor 1 (+x_B), left = rotor 2 (-y_B), right =
+rotor 4 (+y_B); roll and pitch as logged; yaw negated (Quanser's yaw encoder counts the other way).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from .flight import FlightLog, LogError, check_time
 
-# file stem -> variable; angles roll, pitch, yaw, then voltages of rotors 1..4 (back, right, front, left)
+# file stem -> variable; angles roll, pitch, yaw, then voltages of rotors 1..4 (back, left, front, right)
 ANGLE_SIGNALS = ("roll", "pitch", "yaw")
 VOLTAGE_SIGNALS = ("Vb", "Vl", "Vf", "Vr")
 QUARC_FILES = tuple(f"sample_data_{s}.mat" for s in ANGLE_SIGNALS + VOLTAGE_SIGNALS)

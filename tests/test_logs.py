@@ -1,0 +1,398 @@
+"""Logs in (hover_twin.logs) and recorded references (scenario file, ``run --reference``).
+
+A twin run is written as the twin's CSV and as a QUARC folder, once by :func:`hover_twin.logs.write_quarc`
+and once by this test with ``scipy.io.savemat`` in QUARC's own layout (one MAT file per signal, time
+first; back = rotor 1, left = rotor 2, front = rotor 3, right = rotor 4; roll and pitch as logged, yaw
+negated), and every form reads back to the same log. Bad QUARC folders are refused in one line with
+exit 2 by every command that reads one. No file of ../shared is read: the data are the twin's own.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.io import loadmat, savemat
+
+from hover_twin.cli import main
+from hover_twin.logs import QUARC_FILES, FlightLog, LogError, read_log, read_quarc, read_reference, write_quarc
+from hover_twin.output import write_csv
+from hover_twin.params import ControllerParams, RunConfig, ScenarioParams, SensorParams
+from hover_twin.reference import desired_euler, square_wave
+from hover_twin.simulate import simulate
+
+DT = 0.002
+# QUARC's file stems in the twin's rotor order (the mapping written out here, not taken from hover_twin.logs)
+QUARC_VOLTAGE_OF_ROTOR = ("Vb", "Vl", "Vf", "Vr")  # back = 1, left = 2, front = 3, right = 4
+
+
+# --------------------------------------------------------------------------------------- helpers
+
+
+def lqr_config(duration: float = 2.0) -> RunConfig:
+    """Quanser's LQR, no noise; steps on pitch and yaw and a sine on roll, from a yawed start."""
+    scenario = ScenarioParams(
+        name="custom", track_axis="roll", amplitude_deg=4.0, frequency=3.0, step_deg=(0.0, 3.0, -8.0),
+        initial_euler_deg=(2.0, -3.0, 15.0), duration=duration,
+    )  # fmt: skip
+    return RunConfig(controller=ControllerParams(name="lqr"), sensor=SensorParams(noise=0.0), scenario=scenario)
+
+
+def read_csv_columns(path: Path, names) -> np.ndarray:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    idx = [rows[0].index(n) for n in names]
+    return np.array([[float(r[i]) for i in idx] for r in rows[1:]]).reshape(-1, len(names))
+
+
+def savemat_quarc(folder: Path, t, volts, measured, desired) -> Path:
+    """QUARC's layout, written independently of hover_twin.logs: [t, desired, measured] deg, [t, V]."""
+    folder.mkdir(parents=True, exist_ok=True)
+    sign = {"roll": 1.0, "pitch": 1.0, "yaw": -1.0}
+    for i, axis in enumerate(("roll", "pitch", "yaw")):
+        table = np.column_stack([t, sign[axis] * desired[:, i], sign[axis] * measured[:, i]])
+        savemat(folder / f"sample_data_{axis}.mat", {f"data_{axis}": table}, do_compression=True)
+    for i, stem in enumerate(QUARC_VOLTAGE_OF_ROTOR):
+        savemat(folder / f"sample_data_{stem}.mat", {f"data_{stem}": np.column_stack([t, volts[:, i]])}, do_compression=True)
+    return folder
+
+
+def copy_folder(src: Path, dst: Path) -> Path:
+    dst.mkdir(parents=True)
+    for f in src.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+    return dst
+
+
+def one_error_line(capsys) -> str:
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and captured.err.endswith("\n"), captured.err
+    assert lines[0].startswith("hover-twin: error: "), lines[0]
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    """(result, CSV path, QUARC folder by write_quarc, QUARC folder by savemat) of one 2 s LQR run."""
+    base = tmp_path_factory.mktemp("logs")
+    result = simulate(lqr_config())
+    assert result.status.ok
+    path = base / "run.csv"
+    write_csv(result, path)
+    log = read_log(path)
+    ours = base / "quarc-write"
+    write_quarc(ours, log)
+    theirs = savemat_quarc(base / "quarc-savemat", log.time_s, log.voltage_V, log.angles_deg, log.desired_deg)
+    return result, path, ours, theirs
+
+
+# ------------------------------------------------------------------------------------ 1. logs in
+
+
+def test_the_csv_reads_back_as_the_run(twin):
+    result, path, _, _ = twin
+    log = read_log(path)
+    assert log.source == "csv" and log.n == result.n == 1000
+    np.testing.assert_allclose(log.time_s, result.time_s, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(log.voltage_V, result.voltage_V, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(log.angles_deg, result.euler_meas_deg, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(log.desired_deg, result.euler_des_deg, rtol=1e-9, atol=1e-9)
+    assert log.dt == pytest.approx(DT, rel=1e-9)
+    # the run is not trivial: every angle moves, yaw and voltages away from zero
+    assert np.ptp(log.angles_deg, axis=0).min() > 0.5 and np.abs(log.angles_deg[:, 2]).max() > 5.0
+    assert np.ptp(log.voltage_V, axis=0).min() > 0.1
+
+
+@pytest.mark.parametrize("writer", ["write_quarc", "savemat"])
+def test_a_quarc_folder_reads_back_as_the_csv(twin, writer):
+    _, path, ours, theirs = twin
+    csv_log = read_log(path)
+    q = read_log(ours if writer == "write_quarc" else theirs)
+    assert isinstance(q, FlightLog) and q.source == "quarc" and q.n == csv_log.n
+    np.testing.assert_array_equal(q.time_s, csv_log.time_s)
+    np.testing.assert_array_equal(q.voltage_V, csv_log.voltage_V)
+    np.testing.assert_array_equal(q.angles_deg, csv_log.angles_deg)
+    np.testing.assert_array_equal(q.desired_deg, csv_log.desired_deg)
+    assert read_reference(ours if writer == "write_quarc" else theirs).desired_deg is not None
+
+
+def test_write_quarc_writes_quarcs_layout(twin):
+    """What write_quarc puts in the files, read with scipy alone: the mapping and the yaw sign."""
+    _, path, ours, _ = twin
+    log = read_log(path)
+    assert sorted(f.name for f in ours.iterdir()) == sorted(QUARC_FILES)
+    for i, axis in enumerate(("roll", "pitch", "yaw")):
+        a = loadmat(ours / f"sample_data_{axis}.mat")[f"data_{axis}"]
+        sign = -1.0 if axis == "yaw" else 1.0
+        assert a.shape == (log.n, 3) and a.dtype == np.float64
+        np.testing.assert_array_equal(a[:, 0], log.time_s)
+        np.testing.assert_array_equal(a[:, 1], sign * log.desired_deg[:, i])
+        np.testing.assert_array_equal(a[:, 2], sign * log.angles_deg[:, i])
+    for i, stem in enumerate(QUARC_VOLTAGE_OF_ROTOR):
+        a = loadmat(ours / f"sample_data_{stem}.mat")[f"data_{stem}"]
+        assert a.shape == (log.n, 2)
+        np.testing.assert_array_equal(a[:, 1], log.voltage_V[:, i])
+
+
+# ------------------------------------------------------------------------------------ 2. refusals
+
+
+def _missing(folder):
+    (folder / "sample_data_Vf.mat").unlink()
+
+
+def _shifted(folder):
+    a = loadmat(folder / "sample_data_pitch.mat")["data_pitch"]
+    a[:, 0] += 0.001
+    savemat(folder / "sample_data_pitch.mat", {"data_pitch": a})
+
+
+def _shape(folder):
+    a = loadmat(folder / "sample_data_roll.mat")["data_roll"]
+    savemat(folder / "sample_data_roll.mat", {"data_roll": a[:, [0, 2]]})
+
+
+def _name(folder):
+    a = loadmat(folder / "sample_data_yaw.mat")["data_yaw"]
+    savemat(folder / "sample_data_yaw.mat", {"yaw": a})
+
+
+def _nan(folder):
+    a = loadmat(folder / "sample_data_Vl.mat")["data_Vl"]
+    a[300, 1] = np.nan
+    savemat(folder / "sample_data_Vl.mat", {"data_Vl": a})
+
+
+def _not_mat(folder):
+    (folder / "sample_data_pitch.mat").write_text("time,pitch\n0,1\n")
+
+
+def _short_file(folder):
+    a = loadmat(folder / "sample_data_Vr.mat")["data_Vr"]
+    savemat(folder / "sample_data_Vr.mat", {"data_Vr": a[:-10]})
+
+
+BAD_FOLDERS = {
+    "missing file": (_missing, "missing sample_data_Vf.mat"),
+    "misaligned times": (_shifted, "sample_data_pitch.mat is not aligned"),
+    "wrong shape": (_shape, "data_roll is float64 of shape (1000, 2)"),
+    "wrong variable": (_name, "no variable data_yaw (found yaw)"),
+    "non-finite": (_nan, "data_Vl is not finite in row 301"),
+    "not a MAT file": (_not_mat, "sample_data_pitch.mat: not a readable MAT file"),
+    "fewer rows": (_short_file, "sample_data_Vr.mat has 990 rows"),
+    "empty folder": (lambda folder: [f.unlink() for f in folder.iterdir()], "not a QUARC log: missing sample_data_roll.mat"),
+    "no such path": (lambda folder: None, "no such"),
+}
+COMMANDS = {
+    "identify": lambda p: ["identify", str(p)],
+    "compare": lambda p: ["compare", str(p)],
+    "run --reference": lambda p: ["run", "--reference", str(p)],
+}
+
+
+@pytest.fixture(scope="module")
+def bad_folders(twin, tmp_path_factory):
+    base = tmp_path_factory.mktemp("bad")
+    out = {}
+    for kind, (edit, _) in BAD_FOLDERS.items():
+        if kind == "no such path":
+            out[kind] = base / "nowhere"
+            continue
+        folder = copy_folder(twin[3], base / kind.replace(" ", "-"))
+        edit(folder)
+        out[kind] = folder
+    return out
+
+
+@pytest.mark.parametrize("kind", list(BAD_FOLDERS))
+def test_read_log_refuses_a_bad_quarc_folder(bad_folders, kind):
+    with pytest.raises(LogError) as exc:
+        read_log(bad_folders[kind]) if kind != "no such path" else read_quarc(bad_folders[kind])
+    message = str(exc.value)
+    assert "\n" not in message and BAD_FOLDERS[kind][1] in message, message
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize("kind", list(BAD_FOLDERS))
+def test_every_command_refuses_a_bad_quarc_folder_in_one_line(bad_folders, capsys, tmp_path, monkeypatch, kind, command):
+    monkeypatch.chdir(tmp_path)  # nothing may be written anywhere
+    assert main(COMMANDS[command](bad_folders[kind])) == 2
+    line = one_error_line(capsys)
+    assert BAD_FOLDERS[kind][1] in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_reference_folder_changed_after_a_run_is_read_again(twin, tmp_path):
+    """The reference cache sees a file removed from a folder (it once keyed on the newest file only)."""
+    from hover_twin.reference import reference_table
+
+    folder = copy_folder(twin[3], tmp_path / "ref")
+    t, des = reference_table(folder)
+    assert t.shape == (1000,) and des.shape == (1000, 3)
+    (folder / "sample_data_Vf.mat").unlink()  # not the newest file
+    with pytest.raises(LogError, match="missing sample_data_Vf.mat"):
+        reference_table(folder)
+
+
+# ----------------------------------------------------------------------------------- 3. references
+
+REF_DT = 0.01  # the reference is sampled slower than the control: the run interpolates
+
+
+def reference_csv(path: Path, seconds: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Steps on roll and pitch, a ramp on yaw, at 100 Hz: (t, (n, 3) deg)."""
+    t = np.arange(int(round(seconds / REF_DT))) * REF_DT
+    des = np.column_stack([np.where(t >= 0.5, 5.0, 0.0), np.where(t >= 1.0, -4.0, 2.0), 20.0 * t - 6.0])
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time_s", "roll_des_deg", "pitch_des_deg", "yaw_des_deg"])
+        w.writerows([[repr(float(a)) for a in (ti, *di)] for ti, di in zip(t, des)])
+    return t, des
+
+
+def interpolated(t_ref, des, t) -> np.ndarray:
+    return np.column_stack([np.interp(t, t_ref, des[:, i]) for i in range(3)])
+
+
+def test_run_on_a_reference_csv_lasts_as_long_as_it_and_tracks_it(tmp_path, capsys):
+    ref, out = tmp_path / "ref.csv", tmp_path / "run.csv"
+    t_ref, des = reference_csv(ref)
+    assert main(["run", "--reference", str(ref), "--csv", str(out)]) == 0
+    assert "file, 1.5 s" in capsys.readouterr().out
+    table = read_csv_columns(out, ("time_s", "roll_des_deg", "pitch_des_deg", "yaw_des_deg"))
+    assert table.shape[0] == 750  # 1.5 s at 500 Hz
+    np.testing.assert_allclose(table[:, 0], np.arange(750) * DT, rtol=1e-9, atol=1e-12)
+    expected = interpolated(t_ref, des, table[:, 0])
+    np.testing.assert_allclose(table[:, 1:], expected, rtol=0, atol=1e-7)  # the CSV's 10 digits
+    # the interpolation is seen: 0.496 s lies 60 % of the way from the sample at 0.49 s (0) to 0.50 s (5)
+    assert table[248, 0] == pytest.approx(0.496) and table[248, 1] == pytest.approx(3.0, abs=1e-7)
+
+
+def test_reference_desired_angles_of_the_result(tmp_path):
+    from hover_twin.config import build_config
+
+    ref = tmp_path / "ref.csv"
+    t_ref, des = reference_csv(ref)
+    config = build_config({"scenario": {"name": "file", "reference": str(ref)}})
+    assert config.scenario.duration == pytest.approx(1.5) and config.n_periods == 750
+    result = simulate(config)
+    np.testing.assert_allclose(result.euler_des_deg, interpolated(t_ref, des, result.time_s), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.degrees(desired_euler(config.scenario, result.time_s)), result.euler_des_deg, atol=1e-9)
+
+
+def test_a_shorter_duration_works_a_longer_one_is_refused(tmp_path, capsys):
+    ref, out = tmp_path / "ref.csv", tmp_path / "run.csv"
+    t_ref, des = reference_csv(ref)
+    assert main(["run", "--reference", str(ref), "--duration", "1.0", "--csv", str(out)]) == 0
+    capsys.readouterr()
+    table = read_csv_columns(out, ("time_s", "roll_des_deg", "pitch_des_deg", "yaw_des_deg"))
+    assert table.shape[0] == 500
+    np.testing.assert_allclose(table[:, 1:], interpolated(t_ref, des, table[:, 0]), rtol=0, atol=1e-7)
+    out.unlink()
+    assert main(["run", "--reference", str(ref), "--duration", "2.0", "--csv", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert "scenario.duration" in line and "longer than the reference" in line and "1.5" in line, line
+    assert not out.exists()
+
+
+def test_a_quarc_folder_as_reference_uses_its_desired_angles_yaw_negated(twin, tmp_path, capsys):
+    _, _, _, folder = twin
+    out = tmp_path / "run.csv"
+    assert main(["run", "--reference", str(folder), "--duration", "1.0", "--csv", str(out)]) == 0
+    capsys.readouterr()
+    table = read_csv_columns(out, ("time_s", "roll_des_deg", "pitch_des_deg", "yaw_des_deg"))
+    assert table.shape[0] == 500
+    # the folder's own numbers, read with scipy alone: Quanser's yaw is minus the twin's
+    quarc = [loadmat(folder / f"sample_data_{a}.mat")[f"data_{a}"][:500] for a in ("roll", "pitch", "yaw")]
+    expected = np.column_stack([quarc[0][:, 1], quarc[1][:, 1], -quarc[2][:, 1]])
+    assert np.abs(expected[:, 2]).max() > 5.0  # yaw's sign is seen
+    np.testing.assert_allclose(table[:, 1:], expected, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "scenario, words",
+    [
+        ({"name": "file"}, "a file scenario needs reference = PATH"),
+        ({"name": "pitch", "reference": "REF"}, "only for scenario.name = \"file\", not 'pitch'"),
+        ({"name": "square", "reference": "REF"}, "only for scenario.name = \"file\", not 'square'"),
+    ],
+    ids=["file without reference", "reference with pitch", "reference with square"],
+)
+def test_a_reference_needs_the_file_scenario_and_back(tmp_path, capsys, scenario, words):
+    ref = tmp_path / "ref.csv"
+    reference_csv(ref)
+    lines = ["[scenario]"] + [f'{k} = "{str(ref) if v == "REF" else v}"' for k, v in scenario.items()]
+    toml = tmp_path / "run.toml"
+    toml.write_text("\n".join(lines) + "\n")
+    assert main(["run", "--config", str(toml)]) == 2
+    line = one_error_line(capsys)
+    assert "scenario.reference" in line and words in line, line
+
+
+def test_reference_with_another_scenario_on_the_command_line_is_refused(tmp_path, capsys):
+    ref = tmp_path / "ref.csv"
+    reference_csv(ref)
+    assert main(["run", "--reference", str(ref), "--scenario", "pitch"]) == 2
+    assert "--reference" in one_error_line(capsys)
+
+
+def test_a_bad_reference_csv_is_refused_in_one_line(tmp_path, capsys):
+    ref = tmp_path / "ref.csv"
+    ref.write_text("time_s,roll_des_deg,pitch_des_deg\n0,0,0\n0.01,0,0\n")
+    assert main(["run", "--reference", str(ref)]) == 2
+    assert "missing column yaw_des_deg" in one_error_line(capsys)
+    ref.write_text("time_s,roll_des_deg,pitch_des_deg,yaw_des_deg\n0,0,0,0\n0.01,0,nan,0\n")
+    assert main(["run", "--reference", str(ref)]) == 2
+    assert "pitch_des_deg is not finite" in one_error_line(capsys)
+
+
+# ---------------------------------------------------------------------------------- square waves
+
+
+def square_by_hand(amplitude, period, phase, t):
+    """-A before the delay; then +A over the first half of each period, -A over the second."""
+    out = np.empty_like(t)
+    for k, tk in enumerate(t):
+        if tk < phase:
+            out[k] = -amplitude
+        else:
+            cycles = (tk - phase) / period
+            out[k] = amplitude if cycles - np.floor(cycles) < 0.5 else -amplitude
+    return out
+
+
+def test_square_scenario_desired_angles_are_square_waves():
+    amplitude, period, phase = (4.0, 3.0, -5.0), (0.4, 0.6, 1.0), (0.1, 0.25, 0.5)
+    scenario = ScenarioParams.preset(
+        "square", duration=1.5, square_amplitude_deg=amplitude, square_period_s=period, square_phase_s=phase
+    )
+    result = simulate(dataclasses.replace(RunConfig(), scenario=scenario, sensor=SensorParams(noise=0.0)))
+    t, des = result.time_s, result.euler_des_deg
+    # a few instants by hand (roll: period 0.4 s after 0.1 s; pitch: 0.6 s after 0.25 s; yaw: 1 s after 0.5 s)
+    by_hand = {
+        0.05: (-4, -3, 5), 0.2: (4, -3, 5), 0.32: (-4, 3, 5), 0.52: (4, 3, -5),
+        0.71: (-4, -3, -5), 1.12: (-4, 3, 5), 1.4: (4, -3, 5),
+    }  # fmt: skip
+    for tk, expected in by_hand.items():
+        k = int(round(tk / DT))
+        np.testing.assert_allclose(des[k], expected, atol=1e-9, err_msg=f"t = {tk}")
+    # every instant away from a switch (the switch instants are left to rounding)
+    for i in range(3):
+        local = np.mod(t - phase[i], period[i])
+        edge = np.minimum.reduce([np.abs(t - phase[i]), local, np.abs(local - 0.5 * period[i]), period[i] - local])
+        away = edge > 1e-6
+        np.testing.assert_allclose(des[away, i], square_by_hand(amplitude[i], period[i], phase[i], t[away]), atol=1e-9)
+        np.testing.assert_array_equal(
+            square_wave(amplitude[i], period[i], phase[i], t[away]), square_by_hand(amplitude[i], period[i], phase[i], t[away])
+        )
+    # the default square scenario: Quanser's first switches, pitch at 5 s and roll at 6.25 s
+    default = ScenarioParams.preset("square")
+    at = np.array([0.0, 4.99, 5.01, 6.24, 6.26, 10.01, 12.49, 12.51, 20.01])
+    got = np.degrees(desired_euler(default, at))
+    np.testing.assert_allclose(got[:, 0], [-4, -4, -4, -4, 4, 4, 4, -4, 4], atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], [-4, -4, 4, 4, 4, -4, -4, -4, -4], atol=1e-12)
+    np.testing.assert_allclose(got[:, 2], [-5, -5, -5, -5, -5, -5, -5, -5, 5], atol=1e-12)
