@@ -23,11 +23,17 @@ def encoder_resolution(counts_per_rev: int) -> float:
 
 
 @njit(cache=True)
+def count(angle_rad, resolution_rad):
+    """The nearest encoder count of an angle: floor(x + 1/2) (resolution > 0)."""
+    return math.floor(angle_rad / resolution_rad + 0.5)
+
+
+@njit(cache=True)
 def quantize(angle_rad, resolution_rad):
-    """Nearest encoder count: floor(x + 1/2)."""
+    """The angle of the nearest encoder count."""
     if resolution_rad == 0.0:
         return angle_rad
-    return resolution_rad * math.floor(angle_rad / resolution_rad + 0.5)
+    return resolution_rad * count(angle_rad, resolution_rad)
 
 
 @njit(cache=True)
@@ -42,6 +48,14 @@ def measure(w, x, y, z, noise, resolution_rad, q_meas):
     """Measured quat_wxyz of the true one into ``q_meas``, which holds the previous measurement
     on entry (its sign decides this one's); ``noise`` is one row of :func:`noise_multipliers`."""
     roll, pitch, yaw = encoder_angles(w, x, y, z, resolution_rad)
+    rebuild(roll, pitch, yaw, noise, q_meas)
+
+
+@njit(cache=True)
+def rebuild(roll, pitch, yaw, noise, q_meas):
+    """The measured quat_wxyz of encoder readings (rad) into ``q_meas`` as :func:`measure` forms it:
+    from_euler, times ``noise``, normalised, signed like the previous measurement ``q_meas`` holds.
+    A client of the real-time server rebuilds its measurement from the counts with this."""
     mw, mx, my, mz = from_euler(roll, pitch, yaw)
     mw *= noise[0]
     mx *= noise[1]
@@ -54,6 +68,17 @@ def measure(w, x, y, z, noise, resolution_rad, q_meas):
     q_meas[1] = mx * inv
     q_meas[2] = my * inv
     q_meas[3] = mz * inv
+
+
+@njit(cache=True)
+def encoder_counts(q_wxyz, resolution_rad, counts):
+    """The nearest counts (roll, pitch, yaw) of the Z-Y-X angles of a quat_wxyz into ``counts``
+    (int): for a quaternion rebuilt from counts at this resolution without noise, those counts
+    (:func:`rebuild` inverted; tests/test_realtime.py checks it over the tilt range and every yaw count)."""
+    roll, pitch, yaw = to_euler(q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3])
+    counts[0] = count(roll, resolution_rad)
+    counts[1] = count(pitch, resolution_rad)
+    counts[2] = count(yaw, resolution_rad)
 
 
 def noise_multipliers(rng: np.random.Generator, n_samples: int, sigma: float) -> np.ndarray:
