@@ -1,4 +1,4 @@
-"""The ``hover-twin`` command: one module per subcommand (run, view, sweep, check-gains).
+"""The ``hover-twin`` command: one module per subcommand (run, view, sweep, check-gains, identify, serve, drive).
 
 Exit codes: 0 done, 2 bad input (one line on stderr), 3 the run diverged or faulted,
 130 interrupted (SIGINT/SIGTERM; what was simulated is still written).
@@ -17,7 +17,7 @@ from ..output import OutputError
 from ..params import ParameterError
 from ..plant import ModelError
 from ..signals import exit_deadline
-from . import check_gains, identify, run, sweep, view
+from . import check_gains, drive, identify, run, serve, sweep, view
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError
 from .run import config_from_args, format_summary
 
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hover-twin", description="Digital twin of the Quanser 3 DOF Hover with the paper's controller.")
     parser.add_argument("--version", action="version", version=f"hover-twin {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
-    for module in (run, view, sweep, check_gains, identify):
+    for module in (run, view, sweep, check_gains, identify, serve, drive):
         module.register(sub)
     return parser
 

@@ -60,14 +60,15 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return load_config(args.config, overrides)
 
 
-def format_summary(result: SimResult) -> str:
+def format_summary(result: SimResult, controller: str | None = None) -> str:
+    """The summary a run prints; ``controller``: its label, if not the config's controller (a served run's client)."""
     m = compute(result)
     c = result.config
     roll, pitch, yaw = c.scenario.initial_euler_deg
     realtime = m.duration_s / result.wall_time_s if result.wall_time_s > 0 else float("inf")
     rows = [
         ("scenario", f"{c.scenario.name}, {c.scenario.duration:g} s, initial ({roll:g}, {pitch:g}, {yaw:g}) deg, seed {c.sensor.seed}"),
-        ("controller", _controller_label(c)),
+        ("controller", controller if controller is not None else _controller_label(c)),
         ("status", result.status.value + (f" ({result.message})" if result.message else "")),
         ("max error angle, t >= 4 s", f"{m.max_error_deg:.3f} deg"),
         ("RMS error angle, t >= 10 s", f"{m.rms_error_deg:.3f} deg"),

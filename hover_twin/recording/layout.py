@@ -36,6 +36,9 @@ VOLTAGE = "voltage/V"
 VOLTAGE_REF = "voltage/reference"
 ROTOR_SPEED = "rotors/speed"
 DISTURBANCE = "disturbance/torque_B"  # only for runs with a [disturbance]
+# only for `hover-twin serve` (hover_twin.realtime): per period, us (latency NaN without a command in time), and 1 when
+# the period's command was late or missing (the previous voltages held)
+TIMING = {"lateness": "timing/lateness_us", "latency": "timing/latency_us", "late": "timing/late"}
 CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}
 META_CONFIG = "metadata/config"
 META_PARAMETERS = "metadata/parameters"
@@ -70,9 +73,15 @@ def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
     return styles
 
 
-def blueprint(active_tab: int | str = 0, disturbance: bool = False) -> rrb.Blueprint:
+def timing_styles() -> list[tuple[str, rr.SeriesLines]]:
+    """(entity, SeriesLines) of the real-time server's timing series."""
+    names = {"lateness": "period start lateness", "latency": "command latency", "late": "command late or missing"}
+    return [(TIMING[key], rr.SeriesLines(names=[names[key]], colors=[color])) for key, color in zip(names, (BLUE, ORANGE, RED))]
+
+
+def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool = False) -> rrb.Blueprint:
     """The default layout: the 3D test bed large, the time series in tabs beside it (with a
-    ``disturbance`` tab for runs that have one)."""
+    ``disturbance`` tab for runs that have one, a ``Timing`` tab for a real-time server's)."""
 
     def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(origin=origin, name=f"{name} [{unit}]" if unit else name, plot_legend=rrb.PlotLegend(visible=True))
@@ -110,6 +119,15 @@ def blueprint(active_tab: int | str = 0, disturbance: bool = False) -> rrb.Bluep
     panels = [attitude, error, voltages, controller]
     if disturbance:
         panels.append(rrb.Vertical(plot(DISTURBANCE, "External torque on the frame, body axes", "N m"), name="Disturbance"))
+    if timing:
+        panels.append(
+            rrb.Vertical(
+                plot(TIMING["lateness"], "Period start lateness", "us"),
+                plot(TIMING["latency"], "Command latency (state sent to command received)", "us"),
+                plot(TIMING["late"], "Command late or missing (voltages held)"),
+                name="Timing",
+            )
+        )
     tabs = rrb.Tabs(*panels, info, active_tab=active_tab)
     return rrb.Blueprint(
         rrb.Horizontal(left, tabs, column_shares=[3, 2]),

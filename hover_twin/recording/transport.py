@@ -112,6 +112,7 @@ def open_recording(
     latency_s: float = DEFAULT_LATENCY_S,
     flush_timeout_s: float = 30.0,
     threaded: bool | None = None,
+    timing: bool = False,
 ) -> Iterator[RecordingSink]:
     """A recording stream with the requested sinks and the default blueprint; yields its sink.
 
@@ -124,6 +125,7 @@ def open_recording(
     ``spawn``: start a viewer and stream to it. ``connect``: a gRPC proxy URL to stream to.
     ``plant``: the compiled model the run uses (default: the one ``simulate`` would build).
     ``threaded``: send from a worker thread (default: :func:`~.sink.threaded_by_default`).
+    ``timing``: the blueprint has the real-time server's Timing tab.
     """
     target = rrd if isinstance(rrd, Target) else (Target(rrd, "--rrd") if rrd is not None else None)
     if target is not None and target.stdout:
@@ -140,7 +142,7 @@ def open_recording(
             urls.append(grpc_url(connect))
         sinks = [rr.FileSink(output.fifo)] if output is not None else []
         sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # no duplicate sinks
-        rec.set_sinks(*sinks, default_blueprint=blueprint(disturbance=config.disturbance.active))
+        rec.set_sinks(*sinks, default_blueprint=blueprint(disturbance=config.disturbance.active, timing=timing))
         if threaded is None:
             threaded = threaded_by_default()
         sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s, threaded=threaded)
