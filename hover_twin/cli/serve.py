@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from pathlib import Path
 from typing import Any
 
 from ..config import load_config
-from ..output import CsvSink, check_writable
+from ..output import check_writable
 from ..result import ExitStatus
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
 
@@ -61,11 +60,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     budget_s = args.budget_ms * 1e-3 if args.budget_ms is not None else None
     if args.rt_priority is not None and args.rt_priority > 99:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
+    from ..core.mujoco_c import warning_message
+    from ..core import loop
     from ..files import WriteFailed, write_text
-    from ..realtime.outputs import OutputFeed
+    from ..realtime.outputs import OutputFailed, OutputProcess, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..simulate import cached_plant
-    from .run import _output_failure, format_summary
+    from .run import format_summary
 
     plant = cached_plant(config.plant, config.rates)
     try:
@@ -81,22 +82,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--rt-priority: not allowed here: {exc.strerror or exc} (needs CAP_SYS_NICE or an rtprio limit)") from None
     stop = StopFlag()
     summary_stream = sys.stderr if csv_target is not None and csv_target.stdout else sys.stdout
+    feed = None
     try:
-        with stop.installed(), _output_failure() as failure, contextlib.ExitStack() as outputs:
-            observers, recorder = [], None
-            if csv_target is not None:
-                observers.append(outputs.enter_context(CsvSink(csv_target)))
-            if recording:
-                from ..recording import RecordingError, open_recording
-
+        with stop.installed():
+            outputs = None
+            if csv_target is not None or recording:  # the outputs in a process of their own, opened before the client comes
                 try:
-                    recorder = outputs.enter_context(
-                        open_recording(config, rrd=rrd_target, spawn=args.spawn, connect=args.connect, plant=plant, threaded=False, timing=True)
-                    )
-                except RecordingError as exc:
-                    raise UsageError(str(exc)) from None
-                observers.append(recorder)
-            feed = OutputFeed(config, server.signal_names, observers, recording=recorder)
+                    outputs = OutputProcess(config, server.signal_names, csv=args.csv, rrd=args.rrd, spawn=args.spawn, connect=args.connect)
+                except OutputFailed as exc:
+                    print(f"hover-twin: error: {exc}", file=sys.stderr)
+                    return EXIT_FAULT
+            feed = RunFeed(config, server.signal_names, outputs)
             bound_host, bound_port = server.address
             print(f"hover-twin serve: listening on {bound_host}:{bound_port} (UDP), waiting for a client", file=sys.stderr, flush=True)
             if server.wait_for_peer(stop):
@@ -106,14 +102,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
             else:
                 status, message = ExitStatus.INTERRUPTED, "interrupted before a client came"
             server.send_final(status)
-            result = feed.finish(status, message, server.rows, server.lanes.faults[0], server.lanes.data[0])
+            fault, data = server.lanes.faults[0], server.lanes.data[0]
+            warning = warning_message(data) if int(fault[0]) == loop.PHYSICS_WARNING else None
+            result = feed.finish(status, message, server.rows, warning)
             result.wall_time_s = server.stats.wall_s
-            if recorder is not None:
-                recorder.finish(result)
     finally:
         server.close()
-    if failure.error is not None and result.status is not ExitStatus.OUTPUT_ERROR:
-        result.status, result.message = ExitStatus.OUTPUT_ERROR, str(failure.error)
+        if feed is not None:
+            feed.close()
     client = f"{server.peer[0]}:{server.peer[1]}" if server.peer is not None else "none"
     print(format_summary(result, controller=f"external: UDP client {client} (voltages)"), file=summary_stream)
     print(server.stats.format(), file=summary_stream)
