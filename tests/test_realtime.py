@@ -223,6 +223,23 @@ def test_a_client_from_the_packet_layout_alone_closes_the_loop():
     assert abs(rolls[-1]) < abs(rolls[0]) / 2  # the loop closed: the roll came down
 
 
+def test_the_example_of_a_users_own_controller_levels_the_frame():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import hil_example
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    config = build_config({"scenario": {"name": "custom", "duration": 4.0, "track_axis": "none"}})  # 10 deg starts, 10 % noise
+    served = Served(config)
+    final = hil_example.run(f"127.0.0.1:{served.port}")
+    served.join()
+    assert final.status == packets.COMPLETED and served.server.stats.periods == 2000
+    from hover_twin.quat import to_euler_array
+
+    euler_deg = np.degrees(to_euler_array(served.feed.raw[:, 0:4]))
+    assert np.abs(euler_deg[0]).min() > 9.0 and np.abs(euler_deg[-1]).max() < 2.0
+
+
 def test_late_and_missing_commands_hold_the_previous_voltages_and_are_counted():
     served = Served(config_of(0.1), budget_s=0.2)
 
@@ -459,3 +476,27 @@ def test_a_port_in_use_is_bad_input(tmp_path):
     finally:
         taken.close()
     assert code == 2 and "--bind" in err and "in use" in err
+
+
+def test_an_output_that_cannot_be_written_is_one_line_and_exit_3(tmp_path):
+    proc = cli("serve", "--bind", "127.0.0.1:0", "--csv", "/dev/full")
+    try:
+        code, out, err = finish(proc, timeout=60)
+    finally:
+        kill(proc)
+    assert code == 3
+    assert err.strip().splitlines()[-1] == "hover-twin: error: --csv /dev/full: No space left on device"
+
+
+def test_hil_measurement_is_the_sensors_quaternion_of_the_counts():
+    from hover_twin import hil
+    from hover_twin.core.sensor import GimbalSensor
+    from hover_twin.params import SensorParams
+    from hover_twin.quat import from_euler
+
+    sensor, measurement = GimbalSensor(SensorParams(noise=0.0)), hil.Measurement()
+    res = hil.RESOLUTION_RAD
+    for counts in [(0, 0, 0), (114, -228, 4096), (-5, 7, -4095), (800, 800, 3000)]:
+        q_true = from_euler(*(c * res for c in counts))
+        expected = sensor.measure(*q_true, np.ones(4))
+        np.testing.assert_array_equal(measurement.update(counts), expected)
