@@ -1,0 +1,118 @@
+"""The twin against a real rig: the README's table and figure, from a QUARC folder.
+
+    python scripts/rig_report.py RIG_FOLDER [--config scripts/rig/quanser-sample.toml] [--split 5]
+
+1. the default twin (only the rig's controller configured) against the whole log;
+2. identify on the first SPLIT seconds (closed loop, the rig's keys), compare on the rest: a prediction;
+3. identify on the whole log: the parameters a lab would use, written as scripts/rig/fitted.toml.
+
+Writes scripts/report/rig.md, scripts/report/rig.png (the fit of step 2 on the held-out part) and
+scripts/rig/fitted.toml; prints the report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from hover_twin.compare import compare  # noqa: E402
+from hover_twin.compare.figure import write_figure  # noqa: E402
+from hover_twin.config import load_config  # noqa: E402
+from hover_twin.files import write_text  # noqa: E402
+from hover_twin.identify import identify, plant_toml  # noqa: E402
+from hover_twin.logs import read_log  # noqa: E402
+
+AXES = ("roll", "pitch", "yaw")
+
+
+def row(label: str, values) -> str:
+    return f"| {label} | " + " | ".join(f"{v:.2f}" for v in values) + " |"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", type=Path, help="a QUARC folder of the rig")
+    p.add_argument("--config", type=Path, default=HERE / "rig" / "quanser-sample.toml", help="the rig's controller and sensor")
+    p.add_argument("--split", type=float, default=5.0, help="fit on the first SPLIT s, predict the rest")
+    p.add_argument("--out", type=Path, default=HERE / "report", help="folder of rig.md and rig.png")
+    args = p.parse_args(argv)
+
+    log = read_log(args.log)
+    base = load_config(args.config)
+    duration = log.n * log.dt
+    lines = [
+        f"# The twin against a real rig: {log.path.name}",
+        "",
+        f"Regenerate: `python scripts/rig_report.py {log.path.name} --config {args.config.name} --split {args.split:g}`.",
+        f"The log: {log.n} rows, {duration:g} s at {1 / log.dt:.4g} Hz. Controller: {base.controller.name} "
+        f"(Q = diag({', '.join(f'{q:g}' for q in base.lqr.q_diag)}), V_bias = {base.lqr.bias_voltage:g} V).",
+        "",
+        "Closed-loop replay of the log's references from its first attitude; per-axis RMS difference of the "
+        "twin's encoder angles to the rig's (deg):",
+        "",
+        "| twin | part | roll | pitch | yaw |",
+        "|---|---|---|---|---|",
+    ]
+    default = compare(log, base, horizons_s=())
+    lines.append(row(f"default | whole log (0-{duration:g} s)", default.rms_deg()))
+    lines.append(row(f"default | {args.split:g}-{duration:g} s", compare(log, base, from_s=args.split, horizons_s=()).rms_deg(True)))
+
+    t0 = time.perf_counter()
+    first = identify(log, base, fit_s=args.split)
+    fit_first_s = time.perf_counter() - t0
+    fitted_first = dataclasses.replace(base, plant=first.result.plant)
+    held = compare(log, fitted_first, from_s=args.split)
+    lines.append(row(f"fitted on 0-{args.split:g} s | 0-{args.split:g} s (fitted)", compare(log.head(args.split), fitted_first, horizons_s=()).rms_deg()))
+    lines.append(row(f"fitted on 0-{args.split:g} s | **{args.split:g}-{duration:g} s (held out)**", held.rms_deg(True)))
+
+    t0 = time.perf_counter()
+    whole = identify(log, base)
+    fit_whole_s = time.perf_counter() - t0
+    fitted_whole = dataclasses.replace(base, plant=whole.result.plant)
+    lines.append(row(f"fitted on 0-{duration:g} s | whole log (fitted)", compare(log, fitted_whole, horizons_s=()).rms_deg()))
+    rig_zero, twin_zero = held.zero_voltage_fraction()
+    lines += [
+        "",
+        f"Motor-periods at 0 V: rig {100 * rig_zero:.1f} %, default twin {100 * default.zero_voltage_fraction()[1]:.1f} %, "
+        f"fitted twin {100 * twin_zero:.1f} %. Controller check (the configured controller fed the logged angles, "
+        "against the logged voltages, RMS per rotor V1..V4): " + ", ".join(f"{v:.2f}" for v in held.controller_rms_V()) + " V.",
+        "",
+        "Fitted keys (95 % intervals), on the first part and on the whole log:",
+        "",
+        f"| key | unit | fitted on 0-{args.split:g} s | fitted on 0-{duration:g} s |",
+        "|---|---|---|---|",
+    ]
+    for name, unit, e1, h1, e2, h2 in zip(
+        whole.result.names, whole.result.parameterization.units, first.result.estimate, first.result.half_width,
+        whole.result.estimate, whole.result.half_width,
+    ):  # fmt: skip
+        lines.append(f"| {name} | {unit} | {e1:.4g} +/- {h1:.2g} | {e2:.4g} +/- {h2:.2g} |")
+    lines += [
+        "",
+        f"Fit times: {fit_first_s:.1f} s ({args.split:g} s of log), {fit_whole_s:.1f} s (the whole log); "
+        f"{first.result.evaluations} and {whole.result.evaluations} closed-loop runs.",
+        "",
+        "Open-loop prediction of the angles from the logged voltages, windows from the log's state, the twin fitted "
+        f"on 0-{args.split:g} s, held-out windows (RMS deg, roll / pitch / yaw):",
+        "",
+    ]
+    for pr in held.predictions:
+        lines.append(f"- {pr.horizon_s:g} s: " + " / ".join(f"{v:.3f}" for v in pr.held_out_rms_deg) + f" ({pr.held_out_windows} windows)")
+    lines += ["", "![rig against the twin fitted on the first part](rig.png)", ""]
+    text = "\n".join(lines)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_text(args.out / "rig.md", text, "rig.md")
+    write_figure(held, args.out / "rig.png", "rig.png")
+    write_text(HERE / "rig" / "fitted.toml", plant_toml(whole), "fitted.toml")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
