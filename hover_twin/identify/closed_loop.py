@@ -30,6 +30,7 @@ from scipy.stats import t as student_t
 from .. import quat
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
+from .fitting import FittedKeys
 from .parameters import Parameterization
 
 # finite-difference steps, in units of each key's scale (its factor): a coarse stage that does not feel the
@@ -49,7 +50,7 @@ START = {"joint_friction": 3.0, "joint_damping": 1.0, "motor_time_constant": 2.5
 
 
 @dataclass
-class ClosedLoopFit:
+class ClosedLoopFit(FittedKeys):
     parameterization: Parameterization
     plant: PlantParams
     estimate: np.ndarray
@@ -68,14 +69,6 @@ class ClosedLoopFit:
     wall_time_s: float
     message: str
     method: str = "closed-loop"
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return self.parameterization.names
-
-    @property
-    def interval(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.estimate - self.half_width, self.estimate + self.half_width
 
 
 class ClosedLoopProblem:
@@ -195,7 +188,7 @@ def start_factors(p: Parameterization) -> np.ndarray:
 
 def cluster_intervals(jac: np.ndarray, r: np.ndarray, periods_per_block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(classic std, cluster std, correlation, number of blocks) of the factors at the optimum."""
-    from .fitting import _inverse
+    from .fitting import _inverse, errors_of
 
     m, n = jac.shape
     a_inv, undetermined = _inverse(jac.T @ jac)
@@ -205,12 +198,7 @@ def cluster_intervals(jac: np.ndarray, r: np.ndarray, periods_per_block: int) ->
     scores = np.array([jac[b * rows : (b + 1) * rows].T @ r[b * rows : (b + 1) * rows] for b in range(blocks)])
     meat = scores.T @ scores * (blocks / max(blocks - 1, 1))
     covs = (s2 * a_inv, a_inv @ meat @ a_inv)
-    stds = [np.where(undetermined, np.inf, np.sqrt(np.clip(np.diag(c), 0, None))) for c in covs]
-    cov = covs[int(np.argmax([np.trace(c) for c in covs]))]
-    d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
-    corr = cov / np.outer(d, d)
-    corr[undetermined, :] = np.nan
-    corr[:, undetermined] = np.nan
+    stds, corr = errors_of(covs, undetermined)
     return stds[0], stds[1], corr, blocks
 
 

@@ -77,8 +77,24 @@ def min_duration_s(window_s: float = WINDOW_S) -> float:
     return LEAD_IN_S + MIN_WINDOWS * window_s
 
 
+class FittedKeys:
+    """What both fits' results answer: the fitted components' names and their 95 % intervals."""
+
+    parameterization: Parameterization
+    estimate: np.ndarray
+    half_width: np.ndarray
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.parameterization.names
+
+    @property
+    def interval(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.estimate - self.half_width, self.estimate + self.half_width
+
+
 @dataclass
-class FitResult:
+class FitResult(FittedKeys):
     parameterization: Parameterization
     plant: PlantParams  # the base plant with the fitted keys at their estimates
     estimate: np.ndarray  # fitted values, physical units
@@ -98,14 +114,7 @@ class FitResult:
     evaluations: int
     wall_time_s: float
     message: str
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return self.parameterization.names
-
-    @property
-    def interval(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.estimate - self.half_width, self.estimate + self.half_width
+    method: str = "open-loop"
 
     def replayed_deg(self) -> np.ndarray:
         """(n_periods, 3) the windows' replayed angles with the fitted plant, yaw wrapped to (-180, 180]."""
@@ -334,10 +343,17 @@ def intervals(jac, r: np.ndarray, windows: Windows, n_global: int) -> tuple[np.n
         a_inv @ meat_sample @ a_inv,
         a_inv @ (s.T @ s * (count / max(count - 1, 1))) @ a_inv,
     )
+    stds, corr = errors_of(covs, undetermined)
+    return stds[0], stds[1], stds[2], corr
+
+
+def errors_of(covs: tuple[np.ndarray, ...], undetermined: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """The standard errors of each covariance (infinite where undetermined) and the correlation of the
+    one with the largest errors."""
     stds = [np.where(undetermined, np.inf, np.sqrt(np.clip(np.diag(c), 0, None))) for c in covs]
     cov = covs[int(np.argmax([np.trace(c) for c in covs]))]
     d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
     corr = cov / np.outer(d, d)
     corr[undetermined, :] = np.nan
     corr[:, undetermined] = np.nan
-    return stds[0], stds[1], stds[2], corr
+    return stds, corr

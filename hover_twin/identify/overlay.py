@@ -40,7 +40,7 @@ def write_overlay(ident: Identification, path: Path, report: str | None = None) 
 
     r = ident.result
     dt = ident.base.rates.control_dt
-    if getattr(r, "method", "open-loop") == "closed-loop":  # one closed loop from the log's start
+    if r.method == "closed-loop":  # one closed loop from the log's start
         first, end, starts = 0, r.replayed_deg.shape[0], np.zeros(1, dtype=np.int64)
         simulated = r.replayed_deg.copy()
     else:

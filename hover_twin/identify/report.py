@@ -61,7 +61,7 @@ def plant_toml(ident: Identification) -> str:
         return lines[start:end]
 
     body = table("plant")
-    if getattr(ident.result, "method", "open-loop") == "closed-loop":
+    if ident.result.method == "closed-loop":
         body += ["", "# the closed loop the fit ran"]
         for name in CLOSED_LOOP_TABLES:
             body += [""] + table(name)
@@ -100,7 +100,7 @@ def format_report(ident: Identification) -> str:
     sensor += (
         f", {100 * noise:g} % relative quaternion noise (its bias on the angles is modelled)" if noise else ", no added noise"
     )
-    if getattr(r, "method", "open-loop") == "closed-loop":
+    if r.method == "closed-loop":
         fitting_row = (
             "closed loop",
             (
@@ -152,7 +152,7 @@ def format_report(ident: Identification) -> str:
         out.append("correlation: " + ", ".join(pairs))
     out.append("")
     axes = " / ".join(f"{v:.4g}" for v in r.rms_axis_deg)
-    if getattr(r, "method", "open-loop") == "closed-loop":
+    if r.method == "closed-loop":
         base_axes = " / ".join(f"{v:.4g}" for v in r.rms_base_axis_deg)
         out.append(
             f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
@@ -175,7 +175,7 @@ def format_report(ident: Identification) -> str:
     out.append("gain condition (43) with the identified plant (as check-gains --no-sweep):")
     out.append(format_analysis(ident.analysis))
     out.append("")
-    what = "closed-loop runs" if getattr(r, "method", "open-loop") == "closed-loop" else "replays of the log"
+    what = "closed-loop runs" if r.method == "closed-loop" else "replays of the log"
     out.append(f"fit: {r.evaluations} {what}, {r.wall_time_s:.1f} s")
     return "\n".join(out)
 
