@@ -131,3 +131,14 @@ def test_compare_and_identify_refuse_bad_input_in_one_line(hidden_rig, tmp_path,
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("hover-twin: error: ") and words in err, err
+
+
+def test_a_controller_that_did_not_run_is_named_in_a_warning(hidden_rig, tmp_path, capsys):
+    folder, _ = hidden_rig
+    other = tmp_path / "other.toml"
+    other.write_text("[lqr]\nq_diag = [500.0, 350.0, 350.0, 20.0, 20.0, 20.0]\n")
+    assert main(["compare", str(folder), "--config", str(other), "--horizons", "0.1"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is not the controller that ran" in err, err
+    assert main(["compare", str(folder), "--horizons", "0.1"]) == 0  # the controller the log was made with
+    assert "warning" not in capsys.readouterr().err

@@ -76,6 +76,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
             result = compare(log, config, controller=controller, from_s=args.from_s, horizons_s=args.horizons or DEFAULT_HORIZONS_S)
     except LogError as exc:
         raise UsageError(str(exc)) from None
+    from ..compare.replay import CONTROLLER_MISMATCH_V
+
+    if result.controller_rms_V().max() > CONTROLLER_MISMATCH_V:
+        from ..compare.replay import controller_warning
+
+        print(f"hover-twin: {controller_warning(result.config, log)}", file=sys.stderr)
     label = str(args.config) if args.config is not None else "the default twin"
     report = format_report(result, label)
     if figure is not None and args.out is not None:

@@ -91,6 +91,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--window: expected at least {MIN_WINDOW_S:g} s (six start numbers per window are fitted), got {window:g}"
         )
+    if method == "closed-loop" and log.desired_deg is not None:
+        from ..compare.replay import controller_warning, replay_config
+
+        warning = controller_warning(replay_config(config, log), log)
+        if warning is not None:  # the fit would bend the plant to make up for the wrong controller
+            print(f"hover-twin: {warning}", file=sys.stderr)
     with terminate_as_interrupt():
         try:
             ident = identify(log, config, keys, method=method, window_s=window, fit_s=args.until or math.inf)

@@ -68,6 +68,23 @@ def controller_voltages(config: RunConfig, log: FlightLog) -> np.ndarray:
     return out
 
 
+CONTROLLER_MISMATCH_V = 0.5  # RMS per rotor: a controller further off than this is not the one that ran
+
+
+def controller_warning(config: RunConfig, log: FlightLog) -> str | None:
+    """One line when the configured controller, fed the logged angles, misses the logged voltages."""
+    if log.desired_deg is None or not np.isfinite(log.voltage_V).all():
+        return None
+    miss = rms(controller_voltages(config, log) - log.voltage_V)
+    if miss.max() <= CONTROLLER_MISMATCH_V:
+        return None
+    return (
+        f"warning: the configured {config.controller.name} controller, fed the log's angles, misses its voltages by "
+        f"{' / '.join(f'{v:.2f}' for v in miss)} V RMS (V1..V4): it is not the controller that ran "
+        "(set its gains, bias and limits in --config)"
+    )
+
+
 @dataclass(frozen=True)
 class Comparison:
     log: FlightLog
