@@ -55,10 +55,11 @@ def cmd_drive(args: argparse.Namespace) -> int:
             raise UsageError(f"--rt-priority: not allowed here: {exc.strerror or exc} (needs CAP_SYS_NICE or an rtprio limit)") from None
         try:
             result = driver.run(client, args.timeout)
-        except (ServerSilent, ConnectionRefusedError) as exc:
+        except OSError as exc:  # ServerSilent, a refused or unreachable address
+            text = str(exc) if isinstance(exc, ServerSilent) else f"{server[0]}:{server[1]}: {exc.strerror or exc}"
             if not client.started:  # nobody there: the address is wrong, or the server is not up
-                raise UsageError(f"--server: {exc}") from None
-            print(f"hover-twin: error: lost the server: {exc}", file=sys.stderr)
+                raise UsageError(f"--server: {text}") from None
+            print(f"hover-twin: error: lost the server: {text}", file=sys.stderr)
             return EXIT_FAULT
     final = result.final
     print(

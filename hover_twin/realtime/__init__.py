@@ -5,7 +5,8 @@
 - :mod:`.server`: one run paced by the wall clock, stepped one period at a time through the
   run's compiled core (:class:`~hover_twin.core.lanes.Lanes`, as the Gymnasium environment), its
   I/O over UDP.
-- :mod:`.outputs`: the run's CSV and Rerun outputs fed from a thread beside the paced loop.
+- :mod:`.outputs`: the run's CSV and Rerun outputs, written by a child process the paced loop
+  hands its rows to.
 - :mod:`.stats`: counts and timing figures.
 - :mod:`.client`: the client (:mod:`hover_twin.hil` for users) and the compiled controllers as clients.
 """
