@@ -29,7 +29,7 @@ from .controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
 from .core import binding, loop
 from .core.inputs import RunInputs, run_inputs
 from .core.mujoco_c import quiet_engine, warning_message
-from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, new_fault, time_fault
+from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, exit_event, new_fault, saturation_event, time_fault, warning_event
 from .metrics import MetricsAccumulator
 from .params import PlantParams, RateParams, RunConfig
 from .plant import DEFAULT_MODEL, Plant, build_plant
@@ -154,7 +154,7 @@ class ClosedLoop:
             status, message = ExitStatus.OUTPUT_ERROR, str(exc)
         rows = self.rows
         if message:
-            self.events.append((rows * dt, f"{status.value}: {message}"))
+            self.events.append(exit_event(rows, dt, status, message))
         summary = self.metrics.result() if self.metrics is not None else None
         return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start, summary)
 
@@ -178,12 +178,12 @@ class ClosedLoop:
             if late is not None:
                 status, message = late
         elif int(self.fault[0]) == loop.PHYSICS_WARNING:
-            self.events.append((k * dt, f"MuJoCo: {warning_message(self.data)}"))
+            self.events.append(warning_event(k, dt, warning_message(self.data)))
         sat = table[:m, COL_SAT_MASK]
         if not self.sat_seen and sat.any():
             self.sat_seen = True
             first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {config.actuator.max_voltage:g} V"))
+            self.events.append(saturation_event(config, first))
         self.rows = k
         if m:
             chunk = self.view(k0, k, status, message)

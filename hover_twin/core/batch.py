@@ -27,7 +27,7 @@ from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from . import binding, loop
 from .inputs import RunInputs
 from .mujoco_c import quiet_engine, warning_message
-from .status import EventSchedule, describe, time_fault
+from .status import EventSchedule, describe, exit_event, saturation_event, time_fault, warning_event
 
 DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
 
@@ -155,13 +155,13 @@ class BatchRun:
                     if late is not None:
                         status, message = late
                 elif int(self.faults[i, 0]) == loop.PHYSICS_WARNING:
-                    self.events[i].append((k * dt, f"MuJoCo: {warning_message(self.data[i])}"))
+                    self.events[i].append(warning_event(k, dt, warning_message(self.data[i])))
                 if not st.sat_seen and k > k0:
                     sat = self.raw[i, k0:k, COL_SAT_MASK]
                     if sat.any():
                         st.sat_seen = True
                         first = k0 + int(np.argmax(sat != 0))
-                        self.events[i].append((first * dt, f"a motor reached V_max = {self.configs[i].actuator.max_voltage:g} V"))
+                        self.events[i].append(saturation_event(self.configs[i], first))
                 st.rows, st.status, st.message = k, status, message
                 if status is not ExitStatus.COMPLETED:
                     active[i] = False
@@ -173,7 +173,7 @@ class BatchRun:
         st = self.status[i]
         events = self.events[i]
         if st.message:
-            events.append((st.rows * self.rates.control_dt, f"{st.status.value}: {st.message}"))
+            events.append(exit_event(st.rows, self.rates.control_dt, st.status, st.message))
         q_des = self.q_des_runs[i]
         return SimResult(
             config=self.configs[i],

@@ -47,6 +47,21 @@ def time_fault(data: mujoco.MjData, rows: int, control_dt: float, physics_dt: fl
     return None
 
 
+def saturation_event(config, period: int) -> tuple[float, str]:
+    """The event of the first period in which a motor was at V_max."""
+    return period * config.rates.control_dt, f"a motor reached V_max = {config.actuator.max_voltage:g} V"
+
+
+def warning_event(period: int, control_dt: float, warning: str) -> tuple[float, str]:
+    """The event of MuJoCo's warning (its text, :func:`~hover_twin.core.mujoco_c.warning_message`) that ended a run."""
+    return period * control_dt, f"MuJoCo: {warning}"
+
+
+def exit_event(period: int, control_dt: float, status: ExitStatus, message: str) -> tuple[float, str]:
+    """The event of a run's end by ``status`` (a run that ended with a message)."""
+    return period * control_dt, f"{status.value}: {message}"
+
+
 def scheduled_events(config) -> list[tuple[float, str]]:
     """The injected faults and disturbances of a run as events, at the time each begins (or ends)."""
     f, d, dt = config.faults, config.disturbance, config.rates.control_dt

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core import loop, vector
 from ..core.mujoco_c import warning_message
-from ..core.status import EventSchedule
+from ..core.status import EventSchedule, exit_event, saturation_event, warning_event
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, ExitStatus, SimResult
 from .lanes import Lanes
@@ -98,7 +98,7 @@ class EpisodeRecorder:
         if not self._sat_seen and sat.any():
             self._sat_seen = True
             first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+            self.events.append(saturation_event(self.config, first))
         try:
             self._sink(self._view(k0, k1), k0, k1)
         except Exception as exc:
@@ -118,9 +118,9 @@ class EpisodeRecorder:
         k = lanes.period(i)
         dt = self.config.rates.control_dt
         if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
-            self.events.append((k * dt, f"MuJoCo: {warning_message(lanes.data[i])}"))
+            self.events.append(warning_event(k, dt, warning_message(lanes.data[i])))
         if message:
-            self.events.append((k * dt, f"{status.value}: {message}"))
+            self.events.append(exit_event(k, dt, status, message))
         k0 = min(int(lanes.counters[i, vector.BASE]), k)
         try:
             sink.finish(self._view(k0, k, status, message))

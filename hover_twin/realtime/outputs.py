@@ -33,7 +33,7 @@ import threading
 
 import numpy as np
 
-from ..core.status import EventSchedule
+from ..core.status import EventSchedule, exit_event, saturation_event, warning_event
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
@@ -71,7 +71,7 @@ class OutputFeed:
         if not self.sat_seen and sat.any():
             self.sat_seen = True
             first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+            self.events.append(saturation_event(self.config, first))
         chunk = SimResult(config=self.config, raw=raw, controller_signals=self.names, quat_des_wxyz=q_des, events=self.events, first_period=k0)
         self.metrics.update(chunk)
         chunk.summary = self.metrics.result()
@@ -98,9 +98,9 @@ class OutputFeed:
         dt = self.config.rates.control_dt
         self.events.extend(self.schedule.due(rows))
         if warning is not None:
-            self.events.append((rows * dt, f"MuJoCo: {warning}"))
+            self.events.append(warning_event(rows, dt, warning))
         if message:
-            self.events.append((rows * dt, f"{status.value}: {message}"))
+            self.events.append(exit_event(rows, dt, status, message))
         k0, raw, q_des = self.last if self.last is not None else (0, np.zeros((0, N_STATE_COLS + len(self.names))), np.zeros((0, 4)))
         return SimResult(
             config=self.config, raw=raw, controller_signals=self.names, quat_des_wxyz=q_des, status=status, message=message,
