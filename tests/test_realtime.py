@@ -500,3 +500,18 @@ def test_hil_measurement_is_the_sensors_quaternion_of_the_counts():
         q_true = from_euler(*(c * res for c in counts))
         expected = sensor.measure(*q_true, np.ones(4))
         np.testing.assert_array_equal(measurement.update(counts), expected)
+
+
+def test_csv_to_standard_output_and_the_summary_to_standard_error(tmp_path):
+    server = cli("serve", "--config", str(write_config(tmp_path)), "--duration", "0.1", "--bind", "127.0.0.1:0", "--budget-ms", "500", "--csv", "-")
+    try:
+        port = listening_port(server)
+        final = play(port, lambda client, k, t, counts: client.send(k, volts_of(k)))
+        code, out, err = finish(server)
+    finally:
+        kill(server)
+    assert final[3] == packets.COMPLETED and code == 0, err
+    lines = out.strip().splitlines()
+    assert lines[0].startswith("time_s,roll_deg") and len(lines) == 1 + 50
+    np.testing.assert_allclose(np.loadtxt(lines[1:], delimiter=",")[:, 11:15], np.array([volts_of(k) for k in range(50)]), rtol=1e-9)  # %.10g
+    assert "late or missing commands" in err and "scenario" in err
