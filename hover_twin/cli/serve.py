@@ -46,7 +46,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     csv_target = check_writable(args.csv, "--csv") if args.csv is not None else None
-    rrd_target = check_writable(args.rrd, "--rrd") if args.rrd is not None else None
+    if args.rrd is not None:
+        check_writable(args.rrd, "--rrd")
     stats_target = check_writable(args.stats, "--stats") if args.stats is not None else None
     recording = args.rrd is not None or args.spawn or args.connect is not None
     if args.connect is not None:
