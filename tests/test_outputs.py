@@ -246,3 +246,12 @@ def test_a_cache_folder_that_cannot_be_made_compiles_into_a_folder_of_the_run(tm
     assert code == 0, err
     assert "status                                      completed" in out
     assert set(package.rglob("*.nbi")) == before
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_a_csv_device_that_is_full_from_the_first_write_is_one_line_and_exit_3(capsys):
+    from hover_twin.cli import main
+
+    assert main(["run", "--duration", "1", "--csv", "/dev/full"]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "No space left on device" in err, err

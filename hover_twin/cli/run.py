@@ -111,6 +111,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running
+    result = None
     # SIGTERM ends the run like SIGINT from before the first output file exists
     with terminate_as_interrupt(), _output_failure() as failure, contextlib.ExitStack() as outputs:
         observers = []
@@ -128,6 +129,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         result = simulate(config, plant=plant, on_chunk=observers, chunk_periods=recorder.chunk_periods if recorder is not None else None)
         if recorder is not None:
             recorder.finish(result)  # the rest of the rows, the events, the summary
+    if result is None:  # an output failed before the run had a result (its first write): nothing to summarise
+        print(f"hover-twin: error: {failure.error}", file=sys.stderr)
+        return EXIT_FAULT
     if failure.error is not None and result.status is not ExitStatus.OUTPUT_ERROR:  # failed as the file was closed
         result.status, result.message = ExitStatus.OUTPUT_ERROR, str(failure.error)
     # with the CSV on standard output the summary goes to standard error
