@@ -82,7 +82,7 @@ def format_summary(result: SimResult, controller: str | None = None) -> str:
         ("controller", controller if controller is not None else _controller_label(c)),
         ("status", result.status.value + (f" ({result.message})" if result.message else "")),
         ("max error angle, t >= 4 s", f"{m.max_error_deg:.3f} deg"),
-        ("RMS error angle, t >= 10 s", f"{m.rms_error_deg:.3f} deg"),
+        ("RMS error angle, t >= 10 s", f"{m.rms_error_deg:.3f} deg" if m.rms_error_deg == m.rms_error_deg else "- (the run ends before 10 s)"),
         ("max |roll|, |pitch|, |yaw| error, t >= 4 s", " / ".join(f"{v:.3f}" for v in m.max_axis_error_deg) + " deg"),
         ("settling time (error < 2 deg)", f"{m.settling_time_s:.2f} s"),
         ("voltage min / max", f"{m.min_voltage_V:.2f} / {m.max_voltage_V:.2f} V"),
