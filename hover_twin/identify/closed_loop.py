@@ -4,17 +4,19 @@ and the plant keys are fitted to the rig's encoder angles (simulation error, Lev
 For a real rig this is the fit that holds. A rig sits in a stiction band much of the time, so the
 open-loop replay of its voltages from a fitted start state (:mod:`.fitting`) sticks or slips on a
 hair of the start numbers, and that fit does not converge; in closed loop the controller keeps the
-twin near the rig, and the simulated angles move smoothly enough with the plant for a Jacobian of
-finite differences over steps of :data:`STEP` (a tenth of each key's scale: the friction band is
-crossed by whole encoder counts, not by rounding). What is fitted is what a user wants of the twin:
-the rig's angles under its own controller.
+twin near the rig. What is fitted is what a user wants of the twin: the rig's angles under its own
+controller. The cost is still rough on the scale of an encoder count (the controller feeds back
+quantised angles), so the Jacobian is a slope through five points per key at steps of
+:data:`STEPS` of its scale, and the steps are chosen by trying several at once
+(:func:`levenberg_marquardt`).
 
-Residual: the twin's encoder angles minus the rig's, per axis and period (yaw wrapped), over the
-log from its first attitude at rest; a run that faults gets :data:`FAULTED_RESIDUAL_DEG` from there.
-The encoder quantisation is the only measurement noise (a real log has no noise model); what is
-left is model error, correlated over time, so the intervals are cluster-robust: the residual's
-scores summed over blocks of :data:`CLUSTER_S` (sandwich, times W / (W - 1)) and the larger of that
-and the classic s^2 (J^T J)^-1, with t(0.975, W - 1).
+Residual: the twin's true angles (the encoders' expected reading: their rounding has zero mean)
+minus the rig's encoder angles, per axis and period (yaw wrapped), over the log from its first
+attitude at rest; a run that faults gets :data:`FAULTED_RESIDUAL_DEG` from there. The encoder
+quantisation is the only measurement noise (a real log has no noise model); what is left is model
+error, correlated over time, so the intervals are cluster-robust: the residual's scores summed over
+blocks of :data:`CLUSTER_S` (sandwich, times W / (W - 1)), the larger of that and the classic
+s^2 (J^T J)^-1, and the fit's resolution on the rough cost added, with t(0.975, W - 1).
 """
 
 from __future__ import annotations
