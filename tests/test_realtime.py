@@ -241,7 +241,7 @@ def test_the_example_of_a_users_own_controller_levels_the_frame():
 
 
 def test_late_and_missing_commands_hold_the_previous_voltages_and_are_counted():
-    served = Served(config_of(0.1), budget_s=1.0)  # three budgets run out here; an answered period never takes one on a loaded machine
+    served = Served(config_of(0.1), budget_s=1.0)  # three budgets run out here; an answered period does not use one up, even on a loaded machine
 
     def answer(client, k, t, counts):
         if k in (5, 10, 11):  # 5: never; 10: only after state 11 came (late, then held in 11); 11: never
