@@ -78,10 +78,12 @@ def write_quarc(folder: Path, log: FlightLog) -> None:
     """A log in QUARC's layout (the inverse mapping of :func:`read_quarc`), e.g. a twin's run for tests."""
     from scipy.io import savemat
 
+    if log.desired_deg is None:
+        raise ValueError("write_quarc: QUARC's angle files hold the desired angles, and this log has none")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     sign = np.array([1.0, 1.0, YAW_SIGN])
-    desired = log.desired_deg if log.desired_deg is not None else np.full_like(log.angles_deg, np.nan)
+    desired = log.desired_deg
     for i, s in enumerate(ANGLE_SIGNALS):
         table = np.column_stack([log.time_s, desired[:, i] * sign[i], log.angles_deg[:, i] * sign[i]])
         savemat(folder / f"sample_data_{s}.mat", {f"data_{s}": table}, do_compression=True)
