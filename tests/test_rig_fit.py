@@ -142,3 +142,19 @@ def test_a_controller_that_did_not_run_is_named_in_a_warning(hidden_rig, tmp_pat
     assert err.count("\n") == 1 and "is not the controller that ran" in err, err
     assert main(["compare", str(folder), "--horizons", "0.1"]) == 0  # the controller the log was made with
     assert "warning" not in capsys.readouterr().err
+
+
+def test_open_loop_fit_of_a_twins_log_recovers_an_imbalance_and_the_thrust_curve():
+    """Without friction the open-loop replay (the twin's CSV's default method) fits the new keys too."""
+    truth = dict(com_offset=(0.0008, -0.0012, 0.0), thrust_linear_V=3.0, thrust_coef=3.4e-6)
+    base = base_config(duration=8.0)
+    config = dataclasses.replace(base, plant=dataclasses.replace(base.plant, **truth))
+    r = simulate(config)
+    log = FlightLog(Path("twin.csv"), r.time_s, r.voltage_V, r.euler_meas_deg, r.euler_des_deg, "csv")
+    ident = identify(log, base, ("thrust_coef", "com_offset", "thrust_linear_V"))
+    res = ident.result
+    assert res.method == "open-loop"
+    lo, hi = res.interval
+    values = res.parameterization.values(config.plant)
+    assert all(a <= t <= b for t, a, b in zip(values, lo, hi)), (res.estimate, res.half_width, values)
+    np.testing.assert_allclose(res.estimate[[0, 1, 2, 4]], values[[0, 1, 2, 4]], rtol=2e-3)
