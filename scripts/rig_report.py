@@ -4,6 +4,7 @@
 
 1. the default twin (only the rig's controller configured) against the whole log;
 2. identify on the first SPLIT seconds (closed loop, the rig's keys), compare on the rest: a prediction;
+   and the other way round (fitted on the rest from the rig's state there, predicting the first part);
 3. identify on the whole log: the parameters a lab would use, written as scripts/rig/fitted.toml.
 
 Writes scripts/report/rig.md, scripts/report/rig.png (the fit of step 2 on the held-out part) and
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,9 +28,15 @@ from hover_twin.compare.figure import write_figure  # noqa: E402
 from hover_twin.config import load_config  # noqa: E402
 from hover_twin.files import write_text  # noqa: E402
 from hover_twin.identify import identify, plant_toml  # noqa: E402
-from hover_twin.logs import read_log  # noqa: E402
+from hover_twin.logs import FlightLog, read_log, write_quarc  # noqa: E402
 
 AXES = ("roll", "pitch", "yaw")
+
+
+def write_part(folder: Path, log: FlightLog, rows: slice) -> Path:
+    """Rows of a log as a QUARC folder of their own (a replay starts from its first row, at rest)."""
+    write_quarc(folder, FlightLog(folder, log.time_s[rows], log.voltage_V[rows], log.angles_deg[rows], log.desired_deg[rows], "quarc"))
+    return folder
 
 
 def row(label: str, values) -> str:
@@ -70,6 +78,15 @@ def main(argv=None) -> int:
     held = compare(log, fitted_first, from_s=args.split)
     lines.append(row(f"fitted on 0-{args.split:g} s | 0-{args.split:g} s (fitted)", compare(log.head(args.split), fitted_first, horizons_s=()).rms_deg()))
     lines.append(row(f"fitted on 0-{args.split:g} s | **{args.split:g}-{duration:g} s (held out)**", held.rms_deg(True)))
+
+    # the other way round: fitted on the second part (from the rig's state there), predicting the first
+    with tempfile.TemporaryDirectory() as tmp:
+        k = int(round(args.split / log.dt))
+        late = read_log(write_part(Path(tmp) / "late", log, slice(k, None)))
+        early = read_log(write_part(Path(tmp) / "early", log, slice(0, k)))
+        fitted_late = dataclasses.replace(base, plant=identify(late, base).result.plant)
+        lines.append(row(f"fitted on {args.split:g}-{duration:g} s | {args.split:g}-{duration:g} s (fitted)", compare(late, fitted_late, horizons_s=()).rms_deg()))
+        lines.append(row(f"fitted on {args.split:g}-{duration:g} s | **0-{args.split:g} s (held out)**", compare(early, fitted_late, horizons_s=()).rms_deg()))
 
     t0 = time.perf_counter()
     whole = identify(log, base)
