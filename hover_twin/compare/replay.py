@@ -132,7 +132,7 @@ def compare(
     config = replay_config(base, log, controller)
     plant = cached_plant(config.plant, config.rates, model_path or DEFAULT_MODEL)
     twin = simulate(config, plant=plant)
-    n = min(twin.n_periods if hasattr(twin, "n_periods") else twin.time_s.size, log.n)
+    n = min(twin.time_s.size, log.n)
     diff = axis_difference(twin.euler_meas_deg[:n], log.angles_deg[:n])
     volts = controller_voltages(config, log)
     predictions = tuple(predict(log, config, h, from_s=from_s, model_path=model_path or DEFAULT_MODEL) for h in horizons_s)
