@@ -387,3 +387,30 @@ def test_batches_shrink_to_fit_the_memory_budget():
     long = dataclasses.replace(c, scenario=dataclasses.replace(c.scenario, duration=2000.0))
     fit = runs_per_batch(long)
     assert 1 <= fit < 128 and fit * long.n_periods * 48 * 8 <= BATCH_MEMORY_BYTES
+
+
+def test_resume_onto_a_finished_table_of_another_plan_is_one_line_and_exit_2(tmp_path, capsys):
+    from hover_twin.cli import main
+
+    out = tmp_path / "t.csv"
+    common = ["sweep", "--scenario", "pitch", "--duration", "0.5", "--workers", "1", "--out", str(out)]
+    assert main([*common, "--angles", "5"]) == 0
+    capsys.readouterr()
+    assert main([*common, "--angles", "5,10", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hover-twin: error: --resume:") and "different sweep" in err, err
+    assert len(read_rows(out)) == 1  # the finished table is untouched
+
+
+@pytest.mark.parametrize("form", ["spaced", "repeated"])
+def test_controller_and_scenario_take_several_values_in_either_form(form):
+    from hover_twin.cli import build_parser
+
+    if form == "spaced":
+        argv = ["sweep", "--controller", "paper", "lqr", "--scenario", "pitch", "roll"]
+    else:
+        argv = ["sweep", "--controller", "paper", "--controller", "lqr", "--scenario", "pitch", "--scenario", "roll"]
+    args = build_parser().parse_args(argv)
+    assert args.controller == ["paper", "lqr"] and args.scenario == ["pitch", "roll"]
+    mixed = build_parser().parse_args(["sweep", "--controller", "paper", "lqr", "--controller", "paper"])
+    assert mixed.controller == ["paper", "lqr", "paper"]

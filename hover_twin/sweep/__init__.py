@@ -120,6 +120,7 @@ def run_sweep(
             raise OutputError(f"--resume: {out} is a pipe or a device; resume needs a file")
         fmt = "csv"
     elif out is not None:
+        out = Path(out)
         part = part_path(out)
         if resume:
             source = part if part.exists() else (out if out.exists() else None)
