@@ -578,7 +578,14 @@ def test_an_interrupted_run_leaves_a_valid_recording_of_what_was_simulated(tmp_p
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
     )  # fmt: skip
     try:
-        time.sleep(2.0)
+        # a sign of progress, not a time: the recording's temporary file holds rows (the scene and
+        # the blueprint alone are about 90 KB; rows come in megabytes)
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            parts = list(tmp_path.glob(f".{target.name}.*.part"))
+            if parts and parts[0].exists() and parts[0].stat().st_size > 1_000_000:
+                break
+            time.sleep(0.01)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
