@@ -8,6 +8,7 @@ truth. Indices into qpos/qvel/ctrl are resolved once here and never looked up in
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,11 +65,20 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
         raise ModelError(f"--model: {path} is a directory, not an MJCF file")
     if not path.exists():
         raise ModelError(f"--model: model file not found: {path}")
+    # MuJoCo's warnings while parsing (e.g. no decoder for a file without an .xml extension) would
+    # otherwise go to stderr and to MUJOCO_LOG.TXT in the working folder: bad input writes nothing
+    parse_warnings: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(parse_warnings.append)
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with the parser's message
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelError(f"--model: cannot parse {path}: {first}") from None
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    for text in parse_warnings:  # a model that parsed: its warnings are still said
+        warnings.warn(f"MuJoCo, parsing {path}: {text}", stacklevel=2)
 
     def need(kind: str, name: str):
         element = getattr(spec, kind)(name)

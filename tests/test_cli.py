@@ -192,3 +192,17 @@ def test_a_model_in_another_layout_is_refused(tmp_path, capsys):
     assert "not laid out" in capsys.readouterr().err
     assert main(["run", "--model", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["hostname", "model.txt"])
+def test_a_model_file_mujoco_has_no_decoder_for_writes_nothing(tmp_path, name):
+    """Refused in one line, and MuJoCo's own log (MUJOCO_LOG.TXT in the working folder) not written."""
+    model = tmp_path / "in" / name
+    model.parent.mkdir()
+    model.write_text("myhost\n")
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    proc = run_cli("run", "--model", str(model), cwd=cwd)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("hover-twin: error: --model:"), proc.stderr
+    assert list(cwd.iterdir()) == [] and proc.stdout == ""
