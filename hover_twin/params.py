@@ -435,7 +435,7 @@ class FaultParams:
     motor_efficiency: float = 1.0  # 0..1
     motor_fault_time: float = 0.0  # s, from when
     sensor_delay_periods: int = 0  # the controller gets the measurement of that many control periods ago
-    encoder_dropout_probability: float = 0.0  # per sample: the reading repeats the previous one
+    encoder_dropout_probability: float = 0.0  # per sample after the first: the reading repeats the previous one
 
     def __post_init__(self):
         if not isinstance(self.motor, int) or isinstance(self.motor, bool) or not 0 <= self.motor <= 4:

@@ -223,3 +223,18 @@ def test_vary_refuses_bad_keys_and_values():
         with pytest.raises(ConfigError, match=match):
             parse_vary(bad)
     assert parse_vary("plant.motor_time_constant=0:0.02:0.01").values == (0.0, 0.01, 0.02)
+
+
+def test_a_dropout_drawn_at_the_first_sample_still_reads_the_encoders():
+    """Before the first reading there is nothing to repeat: the first sample is always read (not
+    the identity quaternion of the sensor's empty state), alone and in a batch."""
+    from hover_twin.core.batch import run_batch
+
+    seed = next(s for s in range(100) if RunInputs(_config(0.1, faults={"encoder_dropout_probability": 0.5}, sensor={"seed": s})).plant_chunk(0, 1)[1][0] < 0.5)
+    config = _config(0.1, faults={"encoder_dropout_probability": 0.5}, sensor={"seed": seed}, scenario={"duration": 0.1, "initial_euler_deg": [10.0, -8.0, 5.0]})
+    _, noise = RunInputs(config).chunk(0, 1)
+    first = GimbalSensor(config.sensor).measure(*simulate(config).quat_wxyz[0], noise[0])
+    for r in (simulate(config), run_batch([config, config], nthread=1)[1]):
+        assert not r.fault_mask[0] & FAULT_DROPOUT
+        np.testing.assert_array_equal(r.quat_meas_wxyz[0], first)
+        assert abs(r.quat_meas_wxyz[0][0] - 1.0) > 1e-3  # not the identity

@@ -93,8 +93,8 @@ def sense(k_run, qpos, noise, dropout, run_params, run_state):
     controller gets (quat_wxyz in run_state[S_RING + 4 row : ...])."""
     sample = run_state[S_SAMPLE : S_SAMPLE + 4]
     bits = 0
-    if dropout.shape[0] > 0 and dropout[0] < run_params[R_DROPOUT]:
-        bits |= FAULT_DROPOUT  # the encoders repeat their last reading
+    if k_run > 0 and dropout.shape[0] > 0 and dropout[0] < run_params[R_DROPOUT]:
+        bits |= FAULT_DROPOUT  # the encoders repeat their last reading (the first one is always read: nothing to repeat)
     else:
         measure(qpos[0], qpos[1], qpos[2], qpos[3], noise, run_params[R_RESOLUTION], sample)
     delay = int(run_params[R_DELAY])
