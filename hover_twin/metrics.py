@@ -7,6 +7,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from . import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from . import quat

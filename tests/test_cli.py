@@ -206,3 +206,37 @@ def test_a_model_file_mujoco_has_no_decoder_for_writes_nothing(tmp_path, name):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("hover-twin: error: --model:"), proc.stderr
     assert list(cwd.iterdir()) == [] and proc.stdout == ""
+
+
+def _mapped(pid: int, name: str) -> bool:
+    try:
+        return name in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc to see how far the start-up got")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("library", ["_multiarray_umath", "mujoco", "llvmlite"])
+def test_a_signal_during_start_up_is_interrupted_and_exit_130(tmp_path, sig, library):
+    """The heavy imports and the compile-cache load take most of a second: a signal while a
+    library is being loaded (seen in /proc/PID/maps, a sign of progress, not a time) ends the
+    command like any interrupt, in one line, with no traceback."""
+    script = Path(sys.executable).with_name("hover-twin")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "hover_twin"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([*command, "run", "--duration", "600"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and not _mapped(proc.pid, library) and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stdout + stderr, stderr
+    assert list(tmp_path.iterdir()) == []

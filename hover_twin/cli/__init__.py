@@ -2,67 +2,60 @@
 
 Exit codes: 0 done, 2 bad input (one line on stderr), 3 the run diverged or faulted,
 130 interrupted (SIGINT/SIGTERM; what was simulated is still written).
+
+This module is light on purpose: :func:`entry_point` installs its signal handling before the
+heavy imports (numpy, MuJoCo, numba and its compiled-code cache take most of a second), so that a
+signal at any moment of the start-up ends the command as an interrupt: ``hover-twin:
+interrupted`` and exit 130, not a traceback (a KeyboardInterrupt inside an extension module's
+initialisation comes out as an ImportError, so the start-up does not let one be raised at all).
+The parser and :func:`main` live in :mod:`.app`.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
+import signal
 import sys
-from typing import Sequence
 
-from .. import __version__
-from ..config import ConfigError
-from ..output import OutputError
-from ..params import ParameterError
-from ..plant import ModelError
-from ..signals import exit_deadline
-from . import check_gains, compare, drive, identify, run, serve, sweep, view
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError
-from .run import config_from_args, format_summary
+from ..signals import raise_terminate
 
 __all__ = ["main", "entry_point", "build_parser", "config_from_args", "format_summary"]
 
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse's own prints usage over several lines
-        raise UsageError(message)
+EXIT_INTERRUPTED = 130  # as .common.EXIT_INTERRUPTED, without importing it first
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="hover-twin", description="Digital twin of the Quanser 3 DOF Hover with the paper's controller.")
-    parser.add_argument("--version", action="version", version=f"hover-twin {__version__}")
-    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
-    for module in (run, view, sweep, check_gains, identify, compare, serve, drive):
-        module.register(sub)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    with exit_deadline():
-        return _main(argv)
-
-
-def _main(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
+def _interrupted_while_starting(signum, frame):
+    # nothing has been written yet: say so and go, without unwinding through half-done imports
     try:
-        args = parser.parse_args(argv)
-        if args.command is None:
-            args = parser.parse_args(["run", *(argv if argv is not None else sys.argv[1:])])
-        return args.func(args)
-    except (UsageError, ConfigError, OutputError, ModelError, ParameterError) as exc:
-        print(f"hover-twin: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("hover-twin: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except MemoryError:
-        print("hover-twin: error: out of memory (a shorter --duration or fewer runs at once)", file=sys.stderr)
-        return EXIT_FAULT
-    except BrokenPipeError:  # output piped into e.g. head: not an error of the run
-        sys.stdout = open(os.devnull, "w")
-        return EXIT_OK
+        os.write(sys.stderr.fileno(), b"hover-twin: interrupted\n")
+    finally:
+        os._exit(EXIT_INTERRUPTED)
 
 
 def entry_point() -> None:
-    sys.exit(main())
+    """The console script. Until the command's modules are imported, SIGINT and SIGTERM end the
+    process at once (exit 130); from then on SIGINT is Python's KeyboardInterrupt and SIGTERM is
+    turned into one, which the commands handle (what was simulated is kept)."""
+    previous = {}
+    for sig in SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:  # an ignored signal (nohup, a background job) stays ignored
+            previous[sig] = signal.signal(sig, _interrupted_while_starting)
+    from .app import main
+
+    for sig, handler in previous.items():
+        signal.signal(sig, raise_terminate if sig == signal.SIGTERM and handler == signal.SIG_DFL else handler)
+    try:
+        code = main()
+    except KeyboardInterrupt:  # between the handlers and main's own
+        print("hover-twin: interrupted", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    sys.exit(code)
+
+
+def __getattr__(name: str):
+    if name in ("main", "build_parser", "config_from_args", "format_summary"):
+        from . import app
+
+        return getattr(app, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

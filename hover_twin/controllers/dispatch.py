@@ -7,6 +7,7 @@ controller adds its step here and a ``kind``.
 
 from __future__ import annotations
 
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from . import external, lqr, paper

@@ -8,6 +8,7 @@ so the command goes through the same actuator shim, limit and checks as any cont
 from __future__ import annotations
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from .base import OUTPUT_VOLTAGE, CompiledController

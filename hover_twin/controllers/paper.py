@@ -10,6 +10,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from ..params import EstimateParams, Gains

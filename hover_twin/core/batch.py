@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import mujoco
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 import numba
 import numpy as np
 

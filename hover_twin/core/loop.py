@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import carray, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic

@@ -18,6 +18,7 @@ import threading
 
 import llvmlite.binding as llvm
 import mujoco
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import cfunc, types
 
 _candidates = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))

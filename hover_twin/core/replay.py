@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import carray, njit, prange, types
 
 from ..plant import Plant

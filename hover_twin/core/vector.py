@@ -54,6 +54,7 @@ import ctypes
 import math
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import carray, njit, prange
 
 from ..controllers.base import OUTPUT_VIRTUAL

@@ -17,6 +17,7 @@ import dataclasses
 import math
 
 import mujoco
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 import numba
 import numpy as np
 from scipy.signal import lfilter, savgol_filter

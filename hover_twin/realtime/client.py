@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from ..controllers import dispatch

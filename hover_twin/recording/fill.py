@@ -10,6 +10,7 @@ elsewhere, once: the attitude figures by the run's :class:`~hover_twin.result.Si
 
 from __future__ import annotations
 
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 

@@ -1,0 +1,34 @@
+"""The package's layout rules that no other test would notice breaking."""
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "hover_twin"
+
+
+def test_every_module_with_cached_compiled_code_sets_the_cache_folder_first():
+    """numba reads its cache folder when a function is decorated: a module that defines a cached
+    function imports hover_twin._jit before its first definition (else its machine code could
+    land in, or be loaded from, a cache that does not match the sources)."""
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        if "cache=True" not in text or path.name == "_jit.py":
+            continue
+        first_cached = next(i for i, line in enumerate(text.splitlines(), start=1) if "cache=True" in line)
+        imports = [n.lineno for n in ast.parse(text).body if isinstance(n, ast.ImportFrom) and any(a.name == "_jit" for a in n.names)]
+        assert imports, f"{path.relative_to(ROOT)} defines cached compiled functions without importing hover_twin._jit"
+        assert imports[0] < first_cached, path
+
+
+def test_the_entry_point_module_is_light():
+    """The console script imports hover_twin.cli before it can install its signal handling:
+    that import must not load the heavy libraries (their import is where a signal used to end in
+    a traceback)."""
+    code = "import sys, hover_twin.cli; print(' '.join(m for m in ('numpy', 'numba', 'mujoco', 'scipy') if m in sys.modules))"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True).stdout
+    assert out.strip() == ""
