@@ -46,6 +46,14 @@ SCENARIOS = ("pitch-experiment", "roll-experiment")
 LIMIT_DEG = 5.0  # a run "leaves" the test when its max error angle after 4 s exceeds this
 TORQUE_GRID = (0.0, 0.025, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)  # N m
 BISECTIONS = 5
+# a broken run (past a breaking point) is chaotic: rounding differences between CPUs (numba compiles
+# for the host CPU; libm and OpenBLAS pick code paths per CPU) grow into other digits there
+MACHINE_DEPENDENT = "†"
+BROKEN = f" (broken{MACHINE_DEPENDENT})"
+MACHINE_NOTE = (f"{MACHINE_DEPENDENT} A broken run is past its breaking point, where the run is chaotic: its figures are machine-dependent. "
+                "The twin is bit-identical on one machine and build, but numba compiles for the host CPU and libm and OpenBLAS "
+                "pick code paths per CPU, so on another CPU the same code agrees to rounding, which such a run grows into "
+                "other digits (the breaking points and the figures of unbroken runs are what another machine reproduces).")  # fmt: skip
 
 
 def base_config(duration: float) -> RunConfig:
@@ -135,7 +143,7 @@ def axis_table(title: str, unit: str, values, table: dict) -> list[str]:
         cells = []
         for c in CONTROLLERS:
             cell = table[(c, v)]
-            mark = " (broken)" if cell["broken"] else ""
+            mark = BROKEN if cell["broken"] else ""
             cells.append(f"{cell['rms']:.2f} / {cell['max']:.2f} deg / {100 * cell['sat']:.1f} %{mark}")
         lines.append(f"| {fmt(v) if not isinstance(v, tuple) else v} {unit} | " + " | ".join(cells) + " |")
     return lines
@@ -220,6 +228,8 @@ def main(argv=None) -> int:
         f"motor at 24 V. The LQR is Quanser's design as setup_lab_hover.m ships it, Q = {_diag(base.lqr.q_diag)}, R = {_diag(base.lqr.r_diag)},",
         f"V_bias = {base.lqr.bias_voltage:g} V (the twin's defaults), on the twin's V^2 thrust.",
         "",
+        MACHINE_NOTE,
+        "",
     ]
     headline: list[tuple[str, str, str]] = []
 
@@ -230,10 +240,10 @@ def main(argv=None) -> int:
     report += ["## Without any change", "",
                "| | " + " | ".join(f"{c}: RMS / max / sat" for c in CONTROLLERS) + " |", "|---|" + "---|" * len(CONTROLLERS),
                "| nominal | " + " | ".join(f"{nominal[c]['rms']:.2f} / {nominal[c]['max']:.2f} deg / {100 * nominal[c]['sat']:.1f} %"
-                                        + (" (broken)" if nominal[c]["broken"] else "") for c in CONTROLLERS) + " |", ""]  # fmt: skip
+                                        + (BROKEN if nominal[c]["broken"] else "") for c in CONTROLLERS) + " |", ""]  # fmt: skip
     for c in CONTROLLERS:
         if nominal[c]["broken"]:
-            report.append(f"{c} is broken without any change (max error {nominal[c]['max']:.2f} deg after 4 s): below, each axis")
+            report.append(f"{c} is broken without any change (max error {nominal[c]['max']:.2f} deg{MACHINE_DEPENDENT} after 4 s): below, each axis")
             report.append("that starts from the unchanged configuration reports it as such, not as a breaking point.")
             report.append("")
 
@@ -252,7 +262,7 @@ def main(argv=None) -> int:
             s = scale[c]
             if f in s.factors:
                 i = s.factors.index(f)
-                cells.append(f"{'converged' if s.converged[i] else 'fails'} ({s.worst_error_deg[i]:.2f} deg)")
+                cells.append(f"{'converged' if s.converged[i] else 'fails' + MACHINE_DEPENDENT} ({s.worst_error_deg[i]:.2f} deg)")
             else:
                 cells.append("-")
         report.append(f"| {f:.3g} | " + " | ".join(cells) + " |")
@@ -326,7 +336,8 @@ def main(argv=None) -> int:
     plot_bars(args.out / "robustness_e_motor.png", "(e) Max error after 4 s, one motor at 50 % from 5 s [deg]", ("none", "1", "2", "3", "4"),
               {c: [table[(c, m)]["max"] for m in (0, 1, 2, 3, 4)] for c in CONTROLLERS})  # fmt: skip
     report += ["", "![(e) motor fault](robustness_e_motor.png)"]
-    headline.append(("worst max error, a motor at 50 %", *(f"{worst[c]:.2f} deg" for c in CONTROLLERS)))
+    worst_broken = {c: any(table[(c, m)]["broken"] for m in (1, 2, 3, 4)) for c in CONTROLLERS}
+    headline.append(("worst max error, a motor at 50 %", *(f"{worst[c]:.2f} deg" + (MACHINE_DEPENDENT if worst_broken[c] else "") for c in CONTROLLERS)))
     report.append("")
 
     # verdict

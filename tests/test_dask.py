@@ -199,6 +199,43 @@ def test_a_worker_with_other_versions_is_refused_naming_both(cluster, client):
         assert len(sweep.check_workers()) == 2
 
 
+def test_a_worker_on_another_cpu_is_named_and_its_rows_said_to_agree_to_rounding_only(cluster, client, tmp_path):
+    """Bit identity holds on one machine and build: numba compiles for the host CPU, libm and
+    OpenBLAS pick code paths per CPU. Same versions on another CPU: not refused, said in one line."""
+    from hover_twin.sweep import dask_runner
+
+    other = sorted(client.scheduler_info(n_workers=-1)["workers"])[1]
+
+    def set_cpu(name):
+        from hover_twin.sweep import dask_runner as d
+
+        if name is None:
+            d.cpu_model = d._real_cpu_model
+        else:
+            d._real_cpu_model = getattr(d, "_real_cpu_model", d.cpu_model)
+            d.cpu_model = lambda: name
+
+    mine = dask_runner.cpu_model()
+    try:
+        client.run(set_cpu, "Another CPU 9000 (zen9)", workers=[other])
+        with connect(cluster.scheduler_address) as sweep:
+            note = sweep.note
+        assert "\n" not in note and "Another CPU 9000 (zen9)" in note and mine in note and "rounding only" in note
+        out = tmp_path / "s.csv"
+        proc = subprocess.run([sys.executable, "-m", "hover_twin", "sweep", "--angles", "5", "--scenario", "pitch", "--duration", "0.5",
+                               "--out", str(out), "--scheduler", cluster.scheduler_address], env=ENV, capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stderr.strip().startswith("hover-twin: note: workers on another CPU") and proc.stderr.count("\n") == 1, proc.stderr
+        # with other versions too, the refusal names the CPUs as well
+        theirs = {**dask_runner.versions(), "numba": "0.0.1", "cpu": "Another CPU 9000 (zen9)"}
+        text = dask_runner.mismatch("tcp://w:1", theirs, dask_runner.versions())
+        assert "numba 0.0.1, cpu Another CPU 9000 (zen9), this machine numba" in text and f"cpu {mine}: refused" in text
+    finally:
+        client.run(set_cpu, None, workers=[other])
+    with connect(cluster.scheduler_address) as sweep:
+        assert sweep.note == ""
+
+
 def test_an_unreachable_scheduler_is_one_line_exit_2_within_10_s(tmp_path):
     start = time.monotonic()
     proc = subprocess.run(

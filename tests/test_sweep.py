@@ -414,3 +414,22 @@ def test_controller_and_scenario_take_several_values_in_either_form(form):
     assert args.controller == ["paper", "lqr"] and args.scenario == ["pitch", "roll"]
     mixed = build_parser().parse_args(["sweep", "--controller", "paper", "lqr", "--controller", "paper"])
     assert mixed.controller == ["paper", "lqr", "paper"]
+
+
+def test_the_robustness_report_marks_the_figures_of_broken_runs_machine_dependent():
+    """Past a breaking point a run is chaotic: rounding that differs between CPUs shows in its
+    digits, so the report marks those figures (and says where bit identity holds)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("robustness_study", ROOT / "scripts" / "robustness_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    cell = {"rms": 9.0, "max": 12.0, "sat": 0.5, "broken": True}
+    fine = {"rms": 0.5, "max": 1.0, "sat": 0.0, "broken": False}
+    lines = study.axis_table("sensor.noise", "", (0.1,), {("paper", 0.1): fine, ("lqr", 0.1): cell})
+    assert lines[-1].endswith("| 0.50 / 1.00 deg / 0.0 % | 9.00 / 12.00 deg / 50.0 % (broken†) |")
+    report = (ROOT / "scripts" / "report" / "robustness.md").read_text()
+    assert "machine-dependent" in report and "one machine and build" in report
+    rows = [line for line in report.splitlines() if line.startswith("|")]
+    assert any("(broken†)" in r for r in rows) and any("fails†" in r for r in rows)
+    assert not any("(broken)" in r or "fails (" in r for r in rows)

@@ -104,6 +104,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     text = sys.stderr if args.out == "-" else sys.stdout  # the rows have standard output
     print(head, file=text)
     print(summarize(outcome.rows), file=text)
+    if outcome.note:
+        print(f"hover-twin: note: {outcome.note}", file=sys.stderr)
     if outcome.output_error:
         print(f"hover-twin: error: {outcome.output_error}", file=sys.stderr)
         return EXIT_FAULT

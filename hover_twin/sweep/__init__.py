@@ -69,6 +69,7 @@ class SweepOutcome:
     out: Path | None = None
     lost: str = ""  # a Dask sweep cut short: "scheduler lost: ..." or "workers lost: ..."
     output_error: str = ""  # an output could not be written (the sweep stopped; the last good .part stands)
+    note: str = ""  # a Dask cluster with workers on another CPU: rows agree with a local sweep to rounding only
 
 
 def run_sweep(
@@ -159,7 +160,7 @@ def run_sweep(
     bar = Progress(total_periods, len(todo), progress)
     start = time.perf_counter()
     interrupted = False
-    lost = output_error = ""
+    lost = output_error = note = ""
     cluster = None
     try:
         if todo:
@@ -171,6 +172,7 @@ def run_sweep(
                 from .dask_runner import WorkersLost, connect
 
                 cluster = connect(scheduler)  # ClusterRefused: nothing run, nothing written
+                note = cluster.note
                 try:
                     cluster.execute(todo, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
                 except WorkersLost as exc:  # and SchedulerLost: keep what came back
@@ -207,5 +209,5 @@ def run_sweep(
             output_error = str(exc)
     return SweepOutcome(
         rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall,
-        out=out, lost=lost, output_error=output_error,
+        out=out, lost=lost, output_error=output_error, note=note,
     )  # fmt: skip

@@ -6,7 +6,11 @@ structure), only smaller, so that every worker gets several; each worker runs a 
 its ``--nthreads``, one unit at a time per worker process. The task graph holds RunSpecs (frozen
 dataclasses) going out and row dicts coming back, nothing else; rows come back as units finish
 (:func:`distributed.as_completed`) and go through the caller's ``on_rows``, as in the local sweep,
-and are the local sweep's rows bit for bit (a row depends on its run alone).
+and are the local sweep's rows bit for bit (a row depends on its run alone) when every worker
+has this machine's CPU (and build): numba compiles for the host CPU and libm and OpenBLAS pick code
+paths per CPU, so a worker on another CPU gives rows that agree to rounding only (a chaotic run,
+past a breaking point, grows that into other figures). Such a cluster is not refused; the sweep
+says so in one line (:func:`mixed_cpus`).
 
 Faults:
 
@@ -44,7 +48,7 @@ NO_WORKER_S = 60.0  # units waiting with no worker at all: the cluster is gone
 FETCH_TIMEOUT_S = 5.0  # rows of a finished unit coming over (small: a few kB per run)
 FETCH_TRIES = 3
 UNITS_PER_WORKER = 4  # load balance and work lost with a worker, against per-unit overhead
-VERSIONED = ("hover_twin", "mujoco", "numba", "numpy")
+VERSIONED = ("hover_twin", "mujoco", "numba", "numpy")  # another version of one of these: refused
 
 
 class ClusterError(Exception):
@@ -98,8 +102,25 @@ def source_digest() -> str:
     return h.hexdigest()[:12]
 
 
+@functools.lru_cache(maxsize=1)
+def cpu_model() -> str:
+    """This machine's CPU as it matters to the rows: its model name and the target numba compiles for."""
+    import platform
+
+    import llvmlite.binding
+
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    name = name or platform.processor() or platform.machine() or "unknown CPU"
+    return f"{name} ({llvmlite.binding.get_host_cpu_name()})"
+
+
 def versions() -> dict[str, str]:
-    """The versions of the packages that make the rows, in this process (read at each call)."""
+    """The versions of the packages that make the rows, and the CPU, in this process (read at each call)."""
     import mujoco
     import numba
     import numpy
@@ -111,17 +132,29 @@ def versions() -> dict[str, str]:
         "mujoco": mujoco.__version__,
         "numba": numba.__version__,
         "numpy": numpy.__version__,
+        "cpu": cpu_model(),
     }
 
 
 def mismatch(worker: str, theirs: dict, mine: dict) -> str:
-    """One line naming each package whose versions differ, or ''."""
+    """One line naming each package whose versions differ (and the CPUs, if they differ too), or ''."""
     diff = [k for k in VERSIONED if theirs.get(k) != mine.get(k)]
     if not diff:
         return ""
+    if theirs.get("cpu", mine.get("cpu")) != mine.get("cpu"):
+        diff.append("cpu")
     there = ", ".join(f"{k} {theirs.get(k, 'missing')}" for k in diff)
     here = ", ".join(f"{k} {mine.get(k)}" for k in diff)
     return f"--scheduler: worker {worker} runs {there}, this machine {here}: refused (rows would differ; install the same versions)"
+
+
+def mixed_cpus(reports: dict[str, dict], mine: dict) -> str:
+    """One line if some worker has another CPU than this machine (its rows agree to rounding only), or ''."""
+    other = sorted({r.get("cpu", "unknown CPU") for r in reports.values() if isinstance(r, dict) and r.get("cpu") != mine.get("cpu")})
+    if not other:
+        return ""
+    return (f"workers on another CPU ({', '.join(other)}; this machine {mine.get('cpu')}): their rows agree with a local sweep "
+            "to rounding only, not bit for bit (runs past a breaking point may differ more)")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------- worker
@@ -172,6 +205,7 @@ class DaskSweep:
 
     def __init__(self, client, address: str, mine: dict):
         self.client, self.address, self.versions = client, address, mine
+        self.note = ""  # a mixed-CPU cluster: rows to rounding only (see mixed_cpus)
 
     def close(self) -> None:
         """Release every unit of this client and disconnect (bounded: the scheduler may be gone)."""
@@ -214,6 +248,7 @@ class DaskSweep:
             refused = mismatch(worker, theirs, self.versions)
             if refused:
                 raise VersionRefused(refused)
+        self.note = mixed_cpus(reports, self.versions)
         return reports
 
     def _cancelled(self, span: str, exc: BaseException) -> NoReturn:
