@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
-distributed = pytest.importorskip("distributed")
+import distributed  # in the test extra: a missing one is a failure, not 8 silent skips
 
-from hover_twin.config import build_config  # noqa: E402
-from hover_twin.sweep import Progress, SweepSettings, execute, part_path, plan, read_rows, run_sweep  # noqa: E402
-from hover_twin.sweep.dask_runner import ClusterRefused, VersionRefused, connect  # noqa: E402
+from hover_twin.config import build_config
+from hover_twin.sweep import Progress, SweepSettings, execute, part_path, plan, read_rows, run_sweep
+from hover_twin.sweep.dask_runner import ClusterRefused, VersionRefused, connect
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}

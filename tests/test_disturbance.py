@@ -12,10 +12,10 @@ from hover_twin.config import ConfigError, build_config
 from hover_twin.controllers.base import OUTPUT_VOLTAGE
 from hover_twin.core.disturbance import advance_gust, disturbance_params
 from hover_twin.core.inputs import RunInputs
-from hover_twin.core.sensor import GimbalSensor
 from hover_twin.params import DisturbanceParams, FaultParams, ParameterError, RunConfig, ScenarioParams
 from hover_twin.result import FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR, ExitStatus
 from hover_twin.simulate import ClosedLoop, cached_plant, simulate
+from shims import GimbalSensor
 
 
 def _config(duration=1.0, **tables) -> RunConfig:

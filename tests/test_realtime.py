@@ -490,7 +490,7 @@ def test_an_output_that_cannot_be_written_is_one_line_and_exit_3(tmp_path):
 
 def test_hil_measurement_is_the_sensors_quaternion_of_the_counts():
     from hover_twin import hil
-    from hover_twin.core.sensor import GimbalSensor
+    from shims import GimbalSensor
     from hover_twin.params import SensorParams
     from hover_twin.quat import from_euler
 

@@ -469,14 +469,10 @@ def test_view_without_a_display_says_so_in_one_line(default_rrd, monkeypatch, ca
     assert err.count("\n") == 1 and "no display" in err and "--web-viewer" in err
 
 
-def test_transport_settings_set_on_the_package_reach_the_functions_that_read_them(monkeypatch):
-    monkeypatch.setattr(recording, "SPAWN_PORT", 12345)
-    assert transport.SPAWN_PORT == 12345 and recording.SPAWN_PORT == 12345
-    seam = lambda argv: 0  # noqa: E731
-    monkeypatch.setattr(recording, "launch_viewer", seam)
-    assert transport.launch_viewer is seam
-    monkeypatch.undo()
-    assert transport.SPAWN_PORT == 9876 and transport.launch_viewer is not seam
+def test_transport_settings_live_in_transport_only():
+    """A setting the package re-exported would be set there in vain: its functions read transport's."""
+    assert transport.SPAWN_PORT == 9876 and callable(transport.launch_viewer)
+    assert not hasattr(recording, "SPAWN_PORT") and not hasattr(recording, "launch_viewer")
 
 
 @contextlib.contextmanager

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from hover_twin import quat
-from hover_twin.core.actuator import VoltageMap, virtual_input, voltages
+from hover_twin.core.actuator import virtual_input, voltages
 from hover_twin.params import ActuatorParams, SensorParams
-from hover_twin.core.sensor import GimbalSensor, encoder_resolution, noise_multipliers, quantize
+from hover_twin.core.sensor import encoder_resolution, noise_multipliers, quantize
+from shims import GimbalSensor, VoltageMap
 
 NO_NOISE = (1.0, 1.0, 1.0, 1.0)
 

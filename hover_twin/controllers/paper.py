@@ -109,11 +109,3 @@ class PaperController(CompiledController):
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(N_STATE)
-
-    @property
-    def p(self) -> np.ndarray:
-        return self._state[S_P : S_P + 3]
-
-    @property
-    def eta(self) -> np.ndarray:
-        return self._state[S_ETA : S_ETA + 3]

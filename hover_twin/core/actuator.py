@@ -14,7 +14,6 @@ from .. import _jit  # noqa: F401  (numba's cache folder, before any cached func
 from numba import njit
 
 from ..controllers.base import OUTPUT_VIRTUAL
-from ..params import ActuatorParams
 
 
 @njit(cache=True)
@@ -122,15 +121,3 @@ def virtual_input(voltage_V: np.ndarray) -> np.ndarray:
     u = np.empty((flat.shape[0], 3))
     _virtual_rows(flat, u)
     return u.reshape(v.shape[:-1] + (3,))
-
-
-class VoltageMap:
-    """Eq. (6) with the limits of one :class:`ActuatorParams`."""
-
-    def __init__(self, params: ActuatorParams):
-        self.params = params
-        self.bias_voltage = float(params.bias_voltage)
-        self.max_voltage = float(params.max_voltage)
-
-    def __call__(self, u1: float, u2: float, u3: float):
-        return voltages(u1, u2, u3, self.bias_voltage, self.max_voltage)

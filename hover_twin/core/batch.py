@@ -2,12 +2,12 @@
 
 Every run gives the same rows as :func:`hover_twin.simulate.simulate` alone, bit for bit: both
 call :func:`hover_twin.core.loop.run_periods` on the run's own MjData with the run's own inputs
-(:func:`hover_twin.simulate.run_inputs`), so neither the batch size nor the thread count enters
+(:class:`hover_twin.core.inputs.RunInputs`), so neither the batch size nor the thread count enters
 the arithmetic. Runs whose plants differ in structure (rotors or not, motor lag or not, rotor
 reaction, tilt limit), in rates, duration, encoder resolution or controller go to separate batches
 (:func:`group_key`); inside a batch every run has its own compiled model, controller parameters
 and limits. A run that faults stops there with the status and message the single run would give
-(:mod:`hover_twin.core.faults`); the others go on.
+(:mod:`hover_twin.core.status`); the others go on.
 """
 
 from __future__ import annotations

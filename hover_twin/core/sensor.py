@@ -14,7 +14,6 @@ import numpy as np
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
-from ..params import SensorParams
 from ..quat import from_euler, to_euler
 
 
@@ -92,22 +91,3 @@ def noise_multipliers(rng: np.random.Generator, n_samples: int, sigma: float) ->
 def initial_measurement() -> np.ndarray:
     """The 'previous measurement' before the first sample: the identity."""
     return np.array([1.0, 0.0, 0.0, 0.0])
-
-
-class GimbalSensor:
-    """The compiled sensor with its own state, for Python callers (one sample at a time)."""
-
-    def __init__(self, params: SensorParams):
-        self.params = params
-        self.resolution_rad = encoder_resolution(params.counts_per_rev)
-        self.reset()
-
-    def reset(self) -> None:
-        self.q_meas = initial_measurement()
-
-    def angles(self, w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-        return encoder_angles(w, x, y, z, self.resolution_rad)
-
-    def measure(self, w: float, x: float, y: float, z: float, noise) -> tuple[float, float, float, float]:
-        measure(w, x, y, z, np.asarray(noise, dtype=np.float64), self.resolution_rad, self.q_meas)
-        return tuple(self.q_meas.tolist())

@@ -115,9 +115,6 @@ recording adds to a run and the file size (a default 20 s run: about 6.2 MB).
 
 from __future__ import annotations
 
-import sys
-import types
-
 from . import transport
 from .layout import (
     APPLICATION_ID,
@@ -161,27 +158,8 @@ from .transport import (
     view,
 )
 
-# Settings that transport's functions read at call time live in transport only; the package's
-# names for them are properties that read and write transport's, so ``recording.SPAWN_PORT = p``
-# and ``transport.SPAWN_PORT = p`` (or monkeypatching ``launch_viewer`` on either) do the same.
-
-
-def _forwarded(name: str) -> property:
-    def get(_module):
-        return getattr(transport, name)
-
-    def set_(_module, value) -> None:
-        setattr(transport, name, value)
-
-    return property(get, set_, doc=f"transport.{name}")
-
-
-class _Package(types.ModuleType):
-    SPAWN_PORT = _forwarded("SPAWN_PORT")
-    launch_viewer = _forwarded("launch_viewer")
-
-
-sys.modules[__name__].__class__ = _Package
+# Settings that transport's functions read at call time (SPAWN_PORT, launch_viewer) live in
+# :mod:`.transport` only: set them there.
 
 __all__ = [
     "APPLICATION_ID",
@@ -202,7 +180,6 @@ __all__ = [
     "META_PARAMETERS",
     "META_SUMMARY",
     "ROTOR_SPEED",
-    "SPAWN_PORT",
     "SPIN_DISPLAY_SCALE",
     "STAND",
     "THRUST_ARROW_M_PER_N",
@@ -219,7 +196,6 @@ __all__ = [
     "geom_archetype",
     "grpc_url",
     "is_rrd",
-    "launch_viewer",
     "log_result",
     "new_recording",
     "open_recording",
