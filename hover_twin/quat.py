@@ -67,7 +67,7 @@ def error(q, q_des) -> tuple[float, float, float, float]:
     )
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def wrap_angle(angle_rad):
     """Wrap to [-pi, pi) (a ufunc: scalars and arrays of any shape, and compiled callers)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

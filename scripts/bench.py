@@ -17,6 +17,10 @@ a measurement down, so the fastest of the repeats is the least disturbed one:
   recording   a 20 s and a 200 s run with --rrd against the same run without (target <= 0.15 at 200 s)
   cold/warm   a whole `hover-twin run` process with an empty compile cache (cold, target <= 15 s)
               and with a filled one (warm, target <= 1.5 s)
+  warm_start_over_imports
+              a warm `hover-twin run --duration 1` process over a bare `python -c "import numpy,
+              scipy.linalg, mujoco"` one, the two alternated, median of the pairs' ratios (target
+              <= 2.0): what the twin's own start-up costs beyond the libraries it cannot do without
 The last line printed is one JSON object with every figure.
 """
 
@@ -151,11 +155,52 @@ def measure_start() -> dict:
     return {"cold_start_s": round(times[0], 2), "warm_start_s": round(min(times[1:]), 2)}
 
 
+def hover_twin_command() -> list[str]:
+    """The installed console script (what a user runs), else ``python -m hover_twin``."""
+    script = Path(sys.executable).with_name("hover-twin")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "hover_twin"]
+
+
+def measure_warm_start_over_imports(pairs: int = 11) -> dict:
+    """Median over alternating pairs of (a warm `hover-twin run --duration 1`) / (a bare import of
+    numpy, scipy.linalg and mujoco), each a whole process; alternation spreads a slow spell of
+    the shared machine over both sides of a pair."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = [*hover_twin_command(), "run", "--duration", "1"]
+    bare = [sys.executable, "-c", "import numpy, scipy.linalg, mujoco"]
+
+    def wall(command: list[str]) -> float:
+        t0 = time.perf_counter()
+        subprocess.run(command, env=env, check=True, capture_output=True, cwd=tempfile.gettempdir())
+        return time.perf_counter() - t0
+
+    wall(run)  # fills the compile cache if it is empty: every measured run is warm
+    wall(bare)
+    runs, imports, ratios = [], [], []
+    for _ in range(pairs):
+        r, b = wall(run), wall(bare)
+        runs.append(r)
+        imports.append(b)
+        ratios.append(r / b)
+    return {
+        "warm_start_over_imports": round(statistics.median(ratios), 2),
+        "warm_run_1s_s": round(statistics.median(runs), 3),
+        "bare_imports_s": round(statistics.median(imports), 3),
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=11)
     parser.add_argument("--quick", action="store_true", help="3 repeats of the single run, 1 of the rest")
+    parser.add_argument("--start", action="store_true", help="only the start-up figures (warm_start_over_imports)")
     args = parser.parse_args(argv)
+    if args.start:
+        figures = measure_warm_start_over_imports(5 if args.quick else args.repeats)
+        print(f"start: warm run {figures['warm_run_1s_s']} s, bare imports {figures['bare_imports_s']} s, "
+              f"warm_start_over_imports {figures['warm_start_over_imports']} (median of pairs; target <= 2.0)")  # fmt: skip
+        print(json.dumps(figures))
+        return 0
     repeats = 3 if args.quick else args.repeats
     figures = measure_single(repeats)
     print(f"bare mj_step:      {figures['bare_steps_per_s']:>9,} steps/s")
@@ -168,6 +213,8 @@ def main(argv=None) -> int:
     )
     figures.update(measure_start())
     print(f"start: cold {figures['cold_start_s']} s (target <= 15), warm {figures['warm_start_s']} s (target <= 1.5)")
+    figures.update(measure_warm_start_over_imports(5 if args.quick else 11))
+    print(f"start: warm_start_over_imports {figures['warm_start_over_imports']} (median of pairs; target <= 2.0)")
     figures["sweep"] = measure_sweep(1 if args.quick else 3)
     figures["sweep"]["dask_over_local"] = __import__("bench_dask").measure_dask_over_local(1 if args.quick else 3)["dask_over_local"]  # target <= 1.3
     print("sweep: " + ", ".join(f"{k} = {v}" for k, v in figures["sweep"].items()))

@@ -13,6 +13,7 @@ The parser and :func:`main` live in :mod:`.app`.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -41,8 +42,13 @@ def entry_point() -> None:
     for sig in SIGNALS:
         if signal.getsignal(sig) is not signal.SIG_IGN:  # an ignored signal (nohup, a background job) stays ignored
             previous[sig] = signal.signal(sig, _interrupted_while_starting)
+    # the imports make a few hundred thousand long-lived objects (numba's typing registries above
+    # all): no cyclic collection while they are made, and none of them scanned again afterwards
+    gc.disable()
     from .app import main
 
+    gc.freeze()
+    gc.enable()
     for sig, handler in previous.items():
         signal.signal(sig, raise_terminate if sig == signal.SIGTERM and handler == signal.SIG_DFL else handler)
     try:
@@ -50,6 +56,10 @@ def entry_point() -> None:
     except KeyboardInterrupt:  # between the handlers and main's own
         print("hover-twin: interrupted", file=sys.stderr)
         code = EXIT_INTERRUPTED
+    # the interpreter's last collections would walk every object the command made (numba's
+    # compiled-code objects and LLVM wrappers): 0.15 s of a 1 s run. Everything the command
+    # writes is closed by now; atexit handlers and the join of threads still run.
+    gc.freeze()
     sys.exit(code)
 
 
