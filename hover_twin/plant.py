@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import mujoco
@@ -223,3 +224,9 @@ def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.nda
     mujoco.mj_fullM(model, d, full)
     i = plant.pivot_dof
     return full[i : i + 3, i : i + 3].copy()
+
+
+@lru_cache(maxsize=16)
+def cached_plant(plant: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> Plant:
+    """Compiled plants are immutable in use (each run gets its own MjData): every driver shares them."""
+    return build_plant(plant, rates, model_path)

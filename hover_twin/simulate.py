@@ -14,25 +14,22 @@ of any length needs the same memory.
 
 from __future__ import annotations
 
-import math
 import time
-from functools import lru_cache
-from pathlib import Path
 from typing import Callable
 
 import mujoco
 import numpy as np
 
-from . import quat
 from .controllers import make_controller
 from .controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
 from .core import binding, loop
+from .core.binding import initial_quat
 from .core.inputs import RunInputs, run_inputs
 from .core.mujoco_c import quiet_engine, warning_message
 from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, new_fault, time_fault
 from .metrics import MetricsAccumulator
-from .params import PlantParams, RateParams, RunConfig
-from .plant import DEFAULT_MODEL, Plant, build_plant
+from .params import RunConfig
+from .plant import Plant, cached_plant
 from .result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from .files import WriteFailed
 from .signals import interrupts_deferred
@@ -43,17 +40,6 @@ KEEP_HISTORY_MAX_PERIODS = 300_000  # 10 min at 500 Hz, ~100 MB of rows; longer 
 
 ChunkObserver = Callable[[SimResult, int, int], None]
 """Called after each chunk with a result holding just rows k0..k1-1 (``first_period`` = k0)."""
-
-
-@lru_cache(maxsize=16)
-def cached_plant(plant: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> Plant:
-    """Compiled plants are immutable in use (each run gets its own MjData): share them."""
-    return build_plant(plant, rates, model_path)
-
-
-def initial_quat(config: RunConfig) -> tuple[float, float, float, float]:
-    roll, pitch, yaw = (math.radians(a) for a in config.scenario.initial_euler_deg)
-    return quat.from_euler(roll, pitch, yaw)
 
 
 def is_compiled(controller) -> bool:

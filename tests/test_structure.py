@@ -32,3 +32,17 @@ def test_the_entry_point_module_is_light():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True).stdout
     assert out.strip() == ""
+
+
+DRIVERS = ("simulate", "sweep", "env", "cli", "recording", "realtime", "identify", "compare", "hil")
+
+
+def test_the_core_imports_no_driver():
+    """The drivers sit on the core and beside each other: nothing in hover_twin/core (nor the plant
+    or the parameters) imports a driver, at module level or inside a function."""
+    below = [*sorted((PACKAGE / "core").glob("*.py")), PACKAGE / "plant.py", PACKAGE / "params.py", PACKAGE / "config.py"]
+    for path in below:
+        level = 2 if path.parent.name == "core" else 1
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == level and node.module:
+                assert node.module.split(".")[0] not in DRIVERS, f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}"

@@ -107,7 +107,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             raise UsageError(str(exc)) from None
     from ..plant import DEFAULT_MODEL
-    from ..simulate import cached_plant, simulate
+    from ..plant import cached_plant
+    from ..simulate import simulate
 
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running

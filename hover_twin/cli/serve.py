@@ -65,7 +65,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from ..files import WriteFailed, write_text
     from ..realtime.outputs import OutputFailed, OutputProcess, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
-    from ..simulate import cached_plant
+    from ..plant import cached_plant
     from .run import format_summary
 
     plant = cached_plant(config.plant, config.rates)

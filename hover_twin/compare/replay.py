@@ -11,6 +11,7 @@ from .. import quat
 from ..controllers import make_controller
 from ..logs import FlightLog, LogError
 from ..params import RunConfig, ScenarioParams
+from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import SimResult
 from .prediction import DEFAULT_HORIZONS_S, Prediction, predict
 
@@ -109,8 +110,7 @@ def compare(
     horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S, model_path=None,
 ) -> Comparison:  # fmt: skip
     """Replay ``log`` on the twin of ``base`` in closed loop and open loop; see :class:`Comparison`."""
-    from ..plant import DEFAULT_MODEL
-    from ..simulate import cached_plant, simulate
+    from ..simulate import simulate
 
     config = replay_config(base, log, controller)
     plant = cached_plant(config.plant, config.rates, model_path or DEFAULT_MODEL)

@@ -23,9 +23,10 @@ import numpy as np
 
 from ..controllers import make_controller
 from ..params import RunConfig
-from ..plant import Plant
+from ..plant import Plant, cached_plant
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from . import binding, loop
+from .binding import initial_quat
 from .inputs import RunInputs
 from .mujoco_c import quiet_engine, warning_message
 from .status import EventSchedule, describe, time_fault
@@ -64,8 +65,6 @@ class BatchRun:
     """A group of runs with equal :func:`group_key`, advanced together. Use once."""
 
     def __init__(self, configs: Sequence[RunConfig], plants: Sequence[Plant] | None = None, *, nthread: int = 0):
-        from ..simulate import cached_plant, initial_quat
-
         if not configs:
             raise ValueError("no runs")
         if len({group_key(c) for c in configs}) != 1:

@@ -9,10 +9,17 @@ import numpy as np
 
 from ..params import RunConfig
 from ..plant import Plant
+from ..quat import from_euler
 from . import loop
 from .disturbance import N_DIST, disturbance_params
 from .sensor import encoder_resolution, initial_measurement
 from .status import OMEGA_MAX_RAD_S, QUAT_NORM_TOLERANCE
+
+
+def initial_quat(config: RunConfig) -> tuple[float, float, float, float]:
+    """The run's initial attitude, quat_wxyz, of its scenario's initial Z-Y-X angles (deg)."""
+    roll, pitch, yaw = (math.radians(a) for a in config.scenario.initial_euler_deg)
+    return from_euler(roll, pitch, yaw)
 
 
 def run_params(config: RunConfig) -> np.ndarray:

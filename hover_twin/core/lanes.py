@@ -17,6 +17,7 @@ import numpy as np
 
 from ..controllers.external import ExternalCommand
 from . import binding, loop, vector
+from .binding import initial_quat
 from .inputs import RunInputs
 from .sensor import noise_multipliers
 from .status import describe, time_fault
@@ -94,8 +95,6 @@ class Lanes:
 
     def reset(self, i: int, config: RunConfig) -> None:
         """Lane i at the start of the run ``config`` (this lane's configuration with an episode's seed)."""
-        from ..simulate import initial_quat
-
         p, data = self.plant, self.data[i]
         mujoco.mj_resetData(p.model, data)  # as a new MjData: time, state, warm start, warnings, applied forces
         data.qpos[p.pivot_qpos : p.pivot_qpos + 4] = initial_quat(config)

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..core import vector
 from ..params import AXES, RunConfig
-from ..plant import DEFAULT_MODEL
+from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
 from .lanes import SEED_BOUND, Lanes, episode_config
 from .recorder import EpisodeRecorder
@@ -114,8 +114,6 @@ class HoverEnv(gym.Env):
         model: str | Path | None = None,
         render_mode: str | None = None,
     ):
-        from ..simulate import cached_plant
-
         if action not in ACTIONS:
             raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
         if render_mode is not None:

@@ -15,7 +15,7 @@ from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..core import vector
 from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
-from ..plant import DEFAULT_MODEL
+from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
 from .lanes import SEED_BOUND, Lanes, episode_config
 from .recorder import EpisodeRecorder
@@ -76,8 +76,6 @@ class HoverVectorEnv(VectorEnv):
         nthread: int = 0,
         render_mode: str | None = None,
     ):
-        from ..simulate import cached_plant
-
         if action not in ACTIONS:
             raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
         if render_mode is not None:

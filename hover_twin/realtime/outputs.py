@@ -282,7 +282,7 @@ def child_main(reply_fd: int) -> int:
 
     from ..files import WriteFailed
     from ..output import CsvSink
-    from ..simulate import cached_plant
+    from ..plant import cached_plant
 
     _, config, names, csv, rrd, spawn, connect = pickle.load(commands)
     plant = cached_plant(config.plant, config.rates)

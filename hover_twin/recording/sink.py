@@ -28,6 +28,7 @@ import rerun as rr
 
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
+from ..plant import cached_plant
 from ..result import COL_CONTROLLER, COL_DISTURBANCE, COL_QUAT, COL_ROTOR_ANGLE, COL_ROTOR_SPEED, COL_VOLTAGE, ExitStatus, SimResult
 from ..signals import interrupts_deferred
 from . import columns as col
@@ -140,8 +141,6 @@ class RecordingSink:
     ):
         self.output_error = None  # set by open_recording: a callable giving the .rrd's WriteFailed, if any
         if plant is None:
-            from ..simulate import cached_plant
-
             plant = cached_plant(config.plant, config.rates)
         self.rec = rec
         self.config = config

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..params import RunConfig
+from ..plant import cached_plant
 from . import runner
 from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_batch
 from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
@@ -165,8 +166,6 @@ def run_sweep(
     try:
         if todo:
             # a model problem is bad input: report it before any run starts
-            from ..simulate import cached_plant
-
             cached_plant(todo[0].config.plant, todo[0].config.rates)
             if scheduler is not None:
                 from .dask_runner import WorkersLost, connect
