@@ -25,8 +25,8 @@ from .controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
 from .core import binding, loop
 from .core.binding import initial_quat
 from .core.inputs import RunInputs, run_inputs
-from .core.mujoco_c import quiet_engine, warning_message
-from .core.status import OMEGA_MAX_RAD_S, EventSchedule, describe, new_fault, time_fault
+from .core.mujoco_c import quiet_engine
+from .core.status import OMEGA_MAX_RAD_S, RunLog, interrupted, new_fault
 from .metrics import MetricsAccumulator
 from .params import RunConfig
 from .plant import Plant, cached_plant
@@ -90,11 +90,10 @@ class ClosedLoop:
         self.inputs = RunInputs(config)
         self.metrics = None if self.keep else MetricsAccumulator(config)
         self.work = np.zeros(loop.scratch_size(self.raw.shape[1]))
-        self.sat_seen = False
         self.table_start = 0  # run index of raw[0]
-        self.events: list[tuple[float, str]] = []
+        self.log = RunLog(config, self._output())
+        self.events = self.log.events
         self.fault = new_fault()
-        self.schedule = EventSchedule(config)
         self.data = plant.new_data()
         self.data.qpos[plant.pivot_qpos : plant.pivot_qpos + 4] = initial_quat(config)
         mujoco.mj_forward(plant.model, self.data)
@@ -135,12 +134,11 @@ class ClosedLoop:
                 with interrupts_deferred():
                     status, message = self._chunk(self.rows, periods)
         except KeyboardInterrupt:
-            status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {self.rows * dt:.3f} s"
+            status, message = interrupted(self.rows, dt)
         except WriteFailed as exc:  # an observer could not write: the run stops, the other outputs get the news
             status, message = ExitStatus.OUTPUT_ERROR, str(exc)
         rows = self.rows
-        if message:
-            self.events.append((rows * dt, f"{status.value}: {message}"))
+        self.log.close(status, message, rows)
         summary = self.metrics.result() if self.metrics is not None else None
         return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start, summary)
 
@@ -157,19 +155,7 @@ class ClosedLoop:
         with quiet_engine():
             m = periods(k0, self.q_des[i0 : i0 + (k1 - k0)], noise, gust, dropout, table)
         k = k0 + m
-        self.events.extend(self.schedule.due(k))
-        status, message = describe(self.fault, k, dt, self._output(), self.data)
-        if status is ExitStatus.COMPLETED:
-            late = time_fault(self.data, k, dt, config.rates.physics_dt)
-            if late is not None:
-                status, message = late
-        elif int(self.fault[0]) == loop.PHYSICS_WARNING:
-            self.events.append((k * dt, f"MuJoCo: {warning_message(self.data)}"))
-        sat = table[:m, COL_SAT_MASK]
-        if not self.sat_seen and sat.any():
-            self.sat_seen = True
-            first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {config.actuator.max_voltage:g} V"))
+        status, message = self.log.chunk(self.fault, k0, k, table[:m, COL_SAT_MASK], self.data)
         self.rows = k
         if m:
             chunk = self.view(k0, k, status, message)

@@ -46,3 +46,17 @@ def test_the_core_imports_no_driver():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == level and node.module:
                 assert node.module.split(".")[0] not in DRIVERS, f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}"
+
+
+def test_run_bookkeeping_is_written_once():
+    """Status, messages and events of a run (core.status: RunLog, outcome, interrupted): no driver
+    words them itself, so they cannot drift apart."""
+    phrases = ("a motor reached V_max = {", "interrupted at t = {", "MuJoCo: {", "{status.value}: {message}", "time_fault(")
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path == PACKAGE / "core" / "status.py":
+            continue
+        text = path.read_text()
+        for phrase in phrases[:4]:
+            assert phrase not in text, f"{path.relative_to(ROOT)} words {phrase!r} itself (core.status.RunLog does)"
+        if path != PACKAGE / "core" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
+            assert phrases[4] not in text, f"{path.relative_to(ROOT)} checks MuJoCo's clock itself (core.status.outcome does)"

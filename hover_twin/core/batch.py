@@ -28,8 +28,8 @@ from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from . import binding, loop
 from .binding import initial_quat
 from .inputs import RunInputs
-from .mujoco_c import quiet_engine, warning_message
-from .status import EventSchedule, describe, time_fault
+from .mujoco_c import quiet_engine
+from .status import RunLog, interrupted
 
 DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
 
@@ -58,7 +58,6 @@ class _RunState:
     rows: int = 0
     status: ExitStatus = ExitStatus.COMPLETED
     message: str = ""
-    sat_seen: bool = False
 
 
 class BatchRun:
@@ -105,11 +104,10 @@ class BatchRun:
         self.run_params = np.stack([binding.run_params(c) for c in configs])
         width = max(loop.run_state_size(c.faults.sensor_delay_periods) for c in configs)
         self.run_states = np.stack([binding.initial_run_state(c, g, width) for c, g in zip(configs, gust0)])
-        self.schedules = [EventSchedule(c) for c in configs]
         self.faults = np.zeros((self.nsim, loop.N_FAULT))
         self.work = np.zeros((self.nsim, loop.scratch_size(self.ncols)))
         self.status = [_RunState() for _ in configs]
-        self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
+        self.logs = [RunLog(c, self.output) for c in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
 
     def run(self, progress: ProgressFn | None = None, *, copy: bool = True, stop=None) -> list[SimResult]:
@@ -138,7 +136,7 @@ class BatchRun:
             if stop is not None and stop.is_set():
                 for i in np.nonzero(active)[0].tolist():
                     st = self.status[i]
-                    st.status, st.message = ExitStatus.INTERRUPTED, f"interrupted at t = {st.rows * dt:.3f} s"
+                    st.status, st.message = interrupted(st.rows, dt)
                 return
             k1 = min(k0 + chunk, self.n)
             loop.run_batch_periods(
@@ -148,20 +146,7 @@ class BatchRun:
             for i in np.nonzero(active)[0].tolist():
                 st = self.status[i]
                 k = int(done[i])
-                self.events[i].extend(self.schedules[i].due(k))
-                status, message = describe(self.faults[i], k, dt, self.output, self.data[i])
-                if status is ExitStatus.COMPLETED:
-                    late = time_fault(self.data[i], k, dt, physics_dt)
-                    if late is not None:
-                        status, message = late
-                elif int(self.faults[i, 0]) == loop.PHYSICS_WARNING:
-                    self.events[i].append((k * dt, f"MuJoCo: {warning_message(self.data[i])}"))
-                if not st.sat_seen and k > k0:
-                    sat = self.raw[i, k0:k, COL_SAT_MASK]
-                    if sat.any():
-                        st.sat_seen = True
-                        first = k0 + int(np.argmax(sat != 0))
-                        self.events[i].append((first * dt, f"a motor reached V_max = {self.configs[i].actuator.max_voltage:g} V"))
+                status, message = self.logs[i].chunk(self.faults[i], k0, k, self.raw[i, k0:k, COL_SAT_MASK], self.data[i])
                 st.rows, st.status, st.message = k, status, message
                 if status is not ExitStatus.COMPLETED:
                     active[i] = False
@@ -171,9 +156,7 @@ class BatchRun:
 
     def result(self, i: int, wall_time_s: float = 0.0, *, copy: bool = True) -> SimResult:
         st = self.status[i]
-        events = self.events[i]
-        if st.message:
-            events.append((st.rows * self.rates.control_dt, f"{st.status.value}: {st.message}"))
+        events = self.logs[i].close(st.status, st.message, st.rows)
         q_des = self.q_des_runs[i]
         return SimResult(
             config=self.configs[i],

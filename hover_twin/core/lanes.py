@@ -20,7 +20,7 @@ from . import binding, loop, vector
 from .binding import initial_quat
 from .inputs import RunInputs
 from .sensor import noise_multipliers
-from .status import describe, time_fault
+from .status import outcome, time_fault
 from ..params import AXES, RunConfig, ScenarioParams
 from ..plant import Plant
 from ..quat import from_euler_array
@@ -150,12 +150,7 @@ class Lanes:
         """The run's status and message after lane i's last step (its fault record, then MuJoCo's clock)."""
         rows = self.period(i)
         rates = self.config.rates
-        status, message = describe(self.faults[i], rows, rates.control_dt, self.output, self.data[i])
-        if status is ExitStatus.COMPLETED:
-            late = time_fault(self.data[i], rows, rates.control_dt, rates.physics_dt)
-            if late is not None:
-                status, message = late
-        return status, message
+        return outcome(self.faults[i], rows, rates.control_dt, rates.physics_dt, self.output, self.data[i])
 
     def clock_fault(self, i: int) -> tuple[ExitStatus, str] | None:
         """:func:`~hover_twin.core.status.time_fault` of lane i (checked where the run checks it: every C periods)."""

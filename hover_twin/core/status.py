@@ -1,4 +1,6 @@
-"""Exit statuses and messages of what ends a run in the compiled loop: one wording for every driver."""
+"""Exit statuses and messages of what ends a run in the compiled loop, and a run's bookkeeping between
+stretches of periods (:class:`RunLog`: status, messages, events, first saturation, time checks): one
+wording and one order for every driver."""
 
 from __future__ import annotations
 
@@ -82,3 +84,66 @@ class EventSchedule:
         out = [e for e in self.pending if e[0] < horizon]
         self.pending = [e for e in self.pending if e not in out]
         return out
+
+
+def outcome(fault: np.ndarray, rows: int, control_dt: float, physics_dt: float, output: int, data: mujoco.MjData) -> tuple[ExitStatus, str]:
+    """Status and message after ``rows`` complete rows: the fault the loop left (:func:`describe`),
+    else MuJoCo's clock against the periods done (:func:`time_fault`)."""
+    status, message = describe(fault, rows, control_dt, output, data)
+    if status is ExitStatus.COMPLETED:
+        late = time_fault(data, rows, control_dt, physics_dt)
+        if late is not None:
+            return late
+    return status, message
+
+
+def interrupted(rows: int, control_dt: float) -> tuple[ExitStatus, str]:
+    """The status and message of a run stopped by SIGINT/SIGTERM after ``rows`` rows."""
+    return ExitStatus.INTERRUPTED, f"interrupted at t = {rows * control_dt:.3f} s"
+
+
+class RunLog:
+    """One run's bookkeeping between stretches of compiled periods, the same in every driver (single
+    run, batch, environment recordings, the real-time server's outputs): the scheduled events as the
+    rows reach them, the status and message of what ended the run, a MuJoCo warning's event, the
+    first saturation's event and, at the end, the exit status's event. ``events`` is the run's list
+    of (t, text), in the order they were found."""
+
+    def __init__(self, config, output: int = OUTPUT_VIRTUAL):
+        self.dt, self.physics_dt = config.rates.control_dt, config.rates.physics_dt
+        self.max_voltage = config.actuator.max_voltage
+        self.output = output
+        self.events: list[tuple[float, str]] = []
+        self.schedule = EventSchedule(config)
+        self.saturated = False
+
+    def due(self, rows: int) -> None:
+        """The scheduled events that ``rows`` rows reach."""
+        self.events.extend(self.schedule.due(rows))
+
+    def warning(self, rows: int, text: str) -> None:
+        """MuJoCo's warning ``text`` after ``rows`` rows."""
+        self.events.append((rows * self.dt, f"MuJoCo: {text}"))
+
+    def saturation(self, sat: np.ndarray, k0: int) -> None:
+        """The first period with a motor at V_max among ``sat`` (saturation masks of periods k0..), once per run."""
+        if not self.saturated and sat.shape[0] and sat.any():
+            self.saturated = True
+            first = k0 + int(np.argmax(sat != 0))
+            self.events.append((first * self.dt, f"a motor reached V_max = {self.max_voltage:g} V"))
+
+    def chunk(self, fault: np.ndarray, k0: int, rows: int, sat: np.ndarray, data: mujoco.MjData) -> tuple[ExitStatus, str]:
+        """After the compiled loop ran periods k0..rows-1 (``sat``: their saturation masks): the
+        events due, the status and message (a physics warning also as an event), the first saturation."""
+        self.due(rows)
+        status, message = outcome(fault, rows, self.dt, self.physics_dt, self.output, data)
+        if status is not ExitStatus.COMPLETED and int(fault[0]) == loop.PHYSICS_WARNING:
+            self.warning(rows, warning_message(data))
+        self.saturation(sat, k0)
+        return status, message
+
+    def close(self, status: ExitStatus, message: str, rows: int) -> list[tuple[float, str]]:
+        """The exit status as the last event (a run that completed has none); the events."""
+        if message:
+            self.events.append((rows * self.dt, f"{status.value}: {message}"))
+        return self.events

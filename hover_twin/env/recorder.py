@@ -11,11 +11,9 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-import numpy as np
-
 from ..core import loop, vector
 from ..core.mujoco_c import warning_message
-from ..core.status import EventSchedule
+from ..core.status import RunLog
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, ExitStatus, SimResult
 from .lanes import Lanes
@@ -65,9 +63,8 @@ class EpisodeRecorder:
             self._failed(exc)
             return
         self._stack = stack
-        self.events: list[tuple[float, str]] = []
-        self._schedule = EventSchedule(config)
-        self._sat_seen = False
+        self._log = RunLog(config)
+        self.events = self._log.events
         self._recorded = 0
         self.episodes += 1
 
@@ -92,13 +89,8 @@ class EpisodeRecorder:
         k0, k1 = int(lanes.counters[i, vector.BASE]), lanes.period(i)
         if k1 <= k0 or k1 <= self._recorded:
             return
-        dt = self.config.rates.control_dt
-        self.events.extend(self._schedule.due(k1))
-        sat = lanes.rows[i, : k1 - k0, COL_SAT_MASK]
-        if not self._sat_seen and sat.any():
-            self._sat_seen = True
-            first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+        self._log.due(k1)
+        self._log.saturation(lanes.rows[i, : k1 - k0, COL_SAT_MASK], k0)
         try:
             self._sink(self._view(k0, k1), k0, k1)
         except Exception as exc:
@@ -116,11 +108,9 @@ class EpisodeRecorder:
         sink, stack = self._sink, self._stack
         lanes, i = self.lanes, self.lane
         k = lanes.period(i)
-        dt = self.config.rates.control_dt
         if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
-            self.events.append((k * dt, f"MuJoCo: {warning_message(lanes.data[i])}"))
-        if message:
-            self.events.append((k * dt, f"{status.value}: {message}"))
+            self._log.warning(k, warning_message(lanes.data[i]))
+        self._log.close(status, message, k)
         k0 = min(int(lanes.counters[i, vector.BASE]), k)
         try:
             sink.finish(self._view(k0, k, status, message))

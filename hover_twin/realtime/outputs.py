@@ -33,7 +33,7 @@ import threading
 
 import numpy as np
 
-from ..core.status import EventSchedule
+from ..core.status import RunLog
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
@@ -50,10 +50,9 @@ class OutputFeed:
         self.names = tuple(signal_names)
         self.observers = tuple(observers)
         self.recording = recording
-        self.events: list[tuple[float, str]] = []
-        self.schedule = EventSchedule(config)
+        self.log = RunLog(config)
+        self.events = self.log.events
         self.metrics = MetricsAccumulator(config)
-        self.sat_seen = False
         self.last: tuple[int, np.ndarray, np.ndarray] | None = None  # the last chunk's rows (for the result)
         if recording is not None:
             from ..recording.layout import timing_styles
@@ -65,13 +64,9 @@ class OutputFeed:
         """Rows k0.. (the feed keeps them: hand over arrays nobody changes afterwards)."""
         if raw.shape[0] == 0:
             return
-        dt, k1 = self.config.rates.control_dt, k0 + raw.shape[0]
-        self.events.extend(self.schedule.due(k1))
-        sat = raw[:, COL_SAT_MASK]
-        if not self.sat_seen and sat.any():
-            self.sat_seen = True
-            first = k0 + int(np.argmax(sat != 0))
-            self.events.append((first * dt, f"a motor reached V_max = {self.config.actuator.max_voltage:g} V"))
+        k1 = k0 + raw.shape[0]
+        self.log.due(k1)
+        self.log.saturation(raw[:, COL_SAT_MASK], k0)
         chunk = SimResult(config=self.config, raw=raw, controller_signals=self.names, quat_des_wxyz=q_des, events=self.events, first_period=k0)
         self.metrics.update(chunk)
         chunk.summary = self.metrics.result()
@@ -95,12 +90,10 @@ class OutputFeed:
     def finish(self, status: ExitStatus, message: str, rows: int, warning: str | None) -> SimResult:
         """The end's events (``warning``: MuJoCo's message of a physics warning); the run's result
         (its last chunk's rows, the summary over all of them) for the observers' ``finish``."""
-        dt = self.config.rates.control_dt
-        self.events.extend(self.schedule.due(rows))
+        self.log.due(rows)
         if warning is not None:
-            self.events.append((rows * dt, f"MuJoCo: {warning}"))
-        if message:
-            self.events.append((rows * dt, f"{status.value}: {message}"))
+            self.log.warning(rows, warning)
+        self.log.close(status, message, rows)
         k0, raw, q_des = self.last if self.last is not None else (0, np.zeros((0, N_STATE_COLS + len(self.names))), np.zeros((0, 4)))
         return SimResult(
             config=self.config, raw=raw, controller_signals=self.names, quat_des_wxyz=q_des, status=status, message=message,

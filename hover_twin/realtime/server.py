@@ -37,6 +37,7 @@ from ..controllers.base import OUTPUT_VOLTAGE
 from ..core import vector
 from ..core.lanes import Lanes
 from ..core.sensor import encoder_counts
+from ..core.status import interrupted
 from ..params import RunConfig
 from ..plant import Plant
 from ..result import ExitStatus
@@ -258,7 +259,7 @@ class Server:
         t0 = perf_ns()
         while True:
             if stop:
-                status, message = ExitStatus.INTERRUPTED, f"interrupted at t = {k * dt:.3f} s"
+                status, message = interrupted(k, dt)
                 break
             if feed is not None and feed.error is not None:
                 status, message = ExitStatus.OUTPUT_ERROR, str(feed.error)
