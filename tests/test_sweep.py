@@ -433,3 +433,12 @@ def test_the_robustness_report_marks_the_figures_of_broken_runs_machine_dependen
     rows = [line for line in report.splitlines() if line.startswith("|")]
     assert any("(broken†)" in r for r in rows) and any("fails†" in r for r in rows)
     assert not any("(broken)" in r or "fails (" in r for r in rows)
+
+
+def test_start_stop_step_is_parsed_once_for_angles_and_vary():
+    """--angles and --vary read START:STOP:STEP the same way, to the same rounding."""
+    for text in ("5:25:5", "0:1:0.1", "0:1:0.123456789012345", "0.05:0.5:0.05"):
+        angles = parse_angles(text)
+        assert tuple(sw.parse_vary(f"sensor.noise={text}").values) == angles
+    assert parse_angles("0:1:0.123456789012345")[1] == 0.123456789012  # 12 digits, as --vary always had
+    assert parse_angles("-3:3:0.7")[0] == -3.0 and parse_angles("0:1:0.1")[3] == 0.3

@@ -8,6 +8,7 @@ from typing import Any
 
 from ..config import ConfigError
 from ..params import ParameterError
+from .vary import inclusive_range
 
 SPREAD_KEYS = ("thrust_coef", "drag_coef", "voltage_const", "arm_length", "inertia", "rotor_inertia", "motor_time_constant")
 ICS_MODES = ("diagonal", "grid")
@@ -65,14 +66,7 @@ def parse_angles(text: str) -> tuple[float, ...]:
     text = text.strip()
     try:
         if ":" in text:
-            parts = [float(p) for p in text.split(":")]
-            if len(parts) != 3:
-                raise ValueError
-            start, stop, step = parts
-            if not all(math.isfinite(p) for p in parts) or step <= 0 or stop < start:
-                raise ValueError
-            count = int(math.floor((stop - start) / step + 1e-9)) + 1
-            values = tuple(round(start + i * step, 10) for i in range(count))
+            values = tuple(inclusive_range(text))
         else:
             values = tuple(float(p) for p in text.split(","))
             if not all(math.isfinite(v) for v in values):

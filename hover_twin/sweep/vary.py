@@ -44,7 +44,10 @@ def _kind(key: str) -> Any:
     return types_[field]
 
 
-def _range(text: str) -> list[float]:
+def inclusive_range(text: str) -> list[float]:
+    """``START:STOP:STEP``, STOP included (within 1e-9 of a step), each value rounded to 12 digits
+    (0.1 steps give 0.3, not 0.30000000000000004); ValueError for anything else. The one parser of
+    the form, for --vary and --angles."""
     parts = [float(p) for p in text.split(":")]
     if len(parts) != 3 or not all(math.isfinite(p) for p in parts) or parts[2] <= 0 or parts[1] < parts[0]:
         raise ValueError
@@ -73,7 +76,7 @@ def parse_vary(text: str) -> Axis:
         if values_text.startswith("["):
             raw = _toml_value(values_text, kind)
         elif ":" in values_text and not vector and kind in (float, int):
-            raw = _range(values_text)
+            raw = inclusive_range(values_text)
             raw = [int(v) if kind is int and float(v).is_integer() else v for v in raw]
         elif vector:
             raise ValueError
