@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import OutputError, Target, WriteFailed, Writer, atomic_path, check_writable  # noqa: F401  (the output API)
+from .files import Target, WriteFailed, Writer
 from .result import SimResult
 
 CSV_COLUMNS = (

@@ -9,7 +9,7 @@ from typing import Sequence
 
 from .. import __version__
 from ..config import ConfigError
-from ..output import OutputError
+from ..files import OutputError
 from ..params import ParameterError
 from ..plant import ModelError
 from ..signals import exit_deadline

@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 
-from ..output import atomic_path, check_writable
+from ..files import atomic_path, check_writable
 from ..params import CONTROLLERS
 from ..signals import interrupts_deferred, terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, positive_float

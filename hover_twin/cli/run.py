@@ -11,7 +11,8 @@ from typing import Any
 from ..config import load_config
 from ..metrics import compute
 from ..files import WriteFailed
-from ..output import CsvSink, check_writable
+from ..files import check_writable
+from ..output import CsvSink
 from ..params import CONTROLLERS, IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
 from ..signals import terminate_as_interrupt

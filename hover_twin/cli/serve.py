@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import load_config
-from ..output import check_writable
+from ..files import check_writable
 from ..result import ExitStatus
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..params import CONTROLLERS, SCENARIOS
+from ..files import OutputError
 from ..signals import terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
 
@@ -66,8 +67,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ConfigError("--vary: each key at most once")
     scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else ("pitch", "roll")
     if args.resume and args.out is None:
-        from ..output import OutputError
-
         raise OutputError("--resume: needs --out PATH")
     if args.scheduler is not None:
         from ..sweep.dask_runner import quiet_logs

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output import atomic_path
+from ..files import atomic_path
 from ..quat import wrap_angle
 from .report import Identification, format_report
 

@@ -53,7 +53,7 @@ from ..plant import cached_plant
 from . import runner
 from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_batch
 from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
-from ..files import WriteFailed
+from ..files import OutputError, WriteFailed, check_writable
 from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
@@ -104,7 +104,6 @@ def run_sweep(
     cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
     written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
     """
-    from ..output import OutputError, check_writable
     from ..signals import interrupts_deferred
 
     vary = tuple(vary)

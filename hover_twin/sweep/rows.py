@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import quat
 from ..metrics import Metrics, compute
-from ..output import OutputError, atomic_path
+from ..files import OutputError, atomic_path
 from ..result import ExitStatus, SimResult
 from .plan import RunSpec
 from .vary import Axis, columns
