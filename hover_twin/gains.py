@@ -25,7 +25,7 @@ from typing import Sequence
 
 
 from . import quat
-from .params import RunConfig
+from .params import PAPER_ANGLES, PAPER_SCENARIOS, RunConfig
 
 
 
@@ -74,7 +74,7 @@ def region_deg(epsilon: float, row_factor: float) -> float:
     return math.degrees(lo)
 
 
-def analyse(config: RunConfig, worst_initial_deg: tuple[float, float, float] = (25.0, 25.0, 25.0)) -> GainAnalysis:
+def analyse(config: RunConfig, worst_initial_deg: tuple[float, float, float] = (PAPER_ANGLES[-1],) * 3) -> GainAnalysis:
     lam = config.input_gain_mismatch
     k, alpha = config.gains.k, config.gains.alpha
     lam_inv_k = tuple(ki / li for ki, li in zip(k, lam))
@@ -154,8 +154,8 @@ def scale_sweep(
     config: RunConfig,
     *,
     ics: str = "diagonal",
-    angles: Sequence[float] = (5.0, 10.0, 15.0, 20.0, 25.0),
-    scenarios: Sequence[str] = ("pitch", "roll"),
+    angles: Sequence[float] = PAPER_ANGLES,
+    scenarios: Sequence[str] = PAPER_SCENARIOS,
     coarse: Sequence[float] = tuple(2.0**e for e in range(-6, 7)),
     refine: int = 3,
     workers: int = 0,

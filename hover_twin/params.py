@@ -17,6 +17,10 @@ ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia a
 SPIN_SERVO_STEPS = 50.0  # ideal motor: spin servo gain kv = 50 J_r / dt (implicit, settles in ~1 step)
 
 SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment", "custom", "square", "file")
+# the paper's family of runs (its simulations, the sweep's and check-gains' defaults): roll = pitch = yaw
+# initial angles in deg, each tracking pitch and roll
+PAPER_ANGLES = (5.0, 10.0, 15.0, 20.0, 25.0)
+PAPER_SCENARIOS = ("pitch", "roll")
 AXES = ("roll", "pitch", "yaw")
 FILTER_INITS = ("zero", "bumpless")
 

@@ -60,3 +60,23 @@ def test_run_bookkeeping_is_written_once():
             assert phrase not in text, f"{path.relative_to(ROOT)} words {phrase!r} itself (core.status.RunLog does)"
         if path != PACKAGE / "core" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
             assert phrases[4] not in text, f"{path.relative_to(ROOT)} checks MuJoCo's clock itself (core.status.outcome does)"
+
+
+def test_the_paper_family_is_written_once():
+    """The paper's initial angles and scenarios live in hover_twin.params; the sweep, check-gains
+    and the command's defaults are those."""
+    import inspect
+
+    from hover_twin import gains, params
+    from hover_twin.cli import build_parser
+    from hover_twin.sweep import parse_angles, plan
+
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path != PACKAGE / "params.py":
+            assert "(5.0, 10.0, 15.0, 20.0, 25.0)" not in path.read_text(), path
+    args = build_parser().parse_args(["sweep"])
+    assert parse_angles(args.angles) == params.PAPER_ANGLES
+    for function in (gains.scale_sweep, plan):
+        defaults = inspect.signature(function).parameters
+        assert defaults["angles"].default is params.PAPER_ANGLES and defaults["scenarios"].default is params.PAPER_SCENARIOS
+    assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3

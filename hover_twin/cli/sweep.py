@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..params import CONTROLLERS, SCENARIOS
+from ..params import CONTROLLERS, PAPER_ANGLES, PAPER_SCENARIOS, SCENARIOS
 from ..files import OutputError
 from ..signals import terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
@@ -25,8 +25,9 @@ def register(subparsers) -> None:
     sw = subparsers.add_parser("sweep", help="a family of closed-loop runs, one output row per run")
     add_config(sw, "configuration file; its [sweep] table sets the sampling")
     sw.add_argument("--ics", choices=("diagonal", "grid"), default="diagonal", help="roll = pitch = yaw (default) or every combination")
-    sw.add_argument("--angles", default="5:25:5", metavar="START:STOP:STEP", help="initial angles in deg (default 5:25:5), or A,B,C")
-    sw.add_argument("--scenario", nargs="+", action="extend", choices=SCENARIOS, help="one or more, or repeated; default pitch and roll")
+    paper = f"{PAPER_ANGLES[0]:g}:{PAPER_ANGLES[-1]:g}:{PAPER_ANGLES[1] - PAPER_ANGLES[0]:g}"  # the paper's family
+    sw.add_argument("--angles", default=paper, metavar="START:STOP:STEP", help=f"initial angles in deg (default {paper}), or A,B,C")
+    sw.add_argument("--scenario", nargs="+", action="extend", choices=SCENARIOS, help=f"one or more, or repeated; default {' and '.join(PAPER_SCENARIOS)}")
     sw.add_argument("--controller", nargs="+", action="extend", choices=CONTROLLERS, help="one or more, or repeated: every run once per controller (default: the config's, paper)")
     sw.add_argument("--vary", action="append", metavar="KEY=VALUES", help="repeatable: any config key as an axis, e.g. faults.sensor_delay_periods=0,2,5 or 'disturbance.torque_body=[[0,0,0],[0.1,0,0]]'")
     sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
@@ -65,7 +66,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from ..config import ConfigError
 
         raise ConfigError("--vary: each key at most once")
-    scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else ("pitch", "roll")
+    scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else PAPER_SCENARIOS
     if args.resume and args.out is None:
         raise OutputError("--resume: needs --out PATH")
     if args.scheduler is not None:

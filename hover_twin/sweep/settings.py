@@ -7,13 +7,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..config import ConfigError
-from ..params import ParameterError
+from ..params import PAPER_ANGLES, PAPER_SCENARIOS, ParameterError
 from .vary import inclusive_range
 
 SPREAD_KEYS = ("thrust_coef", "drag_coef", "voltage_const", "arm_length", "inertia", "rotor_inertia", "motor_time_constant")
 ICS_MODES = ("diagonal", "grid")
-PAPER_ANGLES = (5.0, 10.0, 15.0, 20.0, 25.0)
-PAPER_SCENARIOS = ("pitch", "roll")
 
 
 @dataclass(frozen=True)
