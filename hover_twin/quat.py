@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from . import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit, vectorize
 
 
@@ -66,7 +67,7 @@ def error(q, q_des) -> tuple[float, float, float, float]:
     )
 
 
-@vectorize(["float64(float64)"], cache=True)
+@vectorize(cache=True)
 def wrap_angle(angle_rad):
     """Wrap to [-pi, pi) (a ufunc: scalars and arrays of any shape, and compiled callers)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

@@ -12,10 +12,10 @@ from hover_twin.config import ConfigError, build_config
 from hover_twin.controllers.base import OUTPUT_VOLTAGE
 from hover_twin.core.disturbance import advance_gust, disturbance_params
 from hover_twin.core.inputs import RunInputs
-from hover_twin.core.sensor import GimbalSensor
 from hover_twin.params import DisturbanceParams, FaultParams, ParameterError, RunConfig, ScenarioParams
 from hover_twin.result import FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR, ExitStatus
 from hover_twin.simulate import ClosedLoop, cached_plant, simulate
+from shims import GimbalSensor
 
 
 def _config(duration=1.0, **tables) -> RunConfig:
@@ -223,3 +223,18 @@ def test_vary_refuses_bad_keys_and_values():
         with pytest.raises(ConfigError, match=match):
             parse_vary(bad)
     assert parse_vary("plant.motor_time_constant=0:0.02:0.01").values == (0.0, 0.01, 0.02)
+
+
+def test_a_dropout_drawn_at_the_first_sample_still_reads_the_encoders():
+    """Before the first reading there is nothing to repeat: the first sample is always read (not
+    the identity quaternion of the sensor's empty state), alone and in a batch."""
+    from hover_twin.core.batch import run_batch
+
+    seed = next(s for s in range(100) if RunInputs(_config(0.1, faults={"encoder_dropout_probability": 0.5}, sensor={"seed": s})).plant_chunk(0, 1)[1][0] < 0.5)
+    config = _config(0.1, faults={"encoder_dropout_probability": 0.5}, sensor={"seed": seed}, scenario={"duration": 0.1, "initial_euler_deg": [10.0, -8.0, 5.0]})
+    _, noise = RunInputs(config).chunk(0, 1)
+    first = GimbalSensor(config.sensor).measure(*simulate(config).quat_wxyz[0], noise[0])
+    for r in (simulate(config), run_batch([config, config], nthread=1)[1]):
+        assert not r.fault_mask[0] & FAULT_DROPOUT
+        np.testing.assert_array_equal(r.quat_meas_wxyz[0], first)
+        assert abs(r.quat_meas_wxyz[0][0] - 1.0) > 1e-3  # not the identity

@@ -13,7 +13,7 @@ import pytest
 
 from hover_twin.config import ConfigError, build_config
 from hover_twin.metrics import compute
-from hover_twin.output import OutputError
+from hover_twin.files import OutputError
 from hover_twin.params import RunConfig
 from hover_twin.simulate import simulate
 from hover_twin import sweep as sw
@@ -387,3 +387,58 @@ def test_batches_shrink_to_fit_the_memory_budget():
     long = dataclasses.replace(c, scenario=dataclasses.replace(c.scenario, duration=2000.0))
     fit = runs_per_batch(long)
     assert 1 <= fit < 128 and fit * long.n_periods * 48 * 8 <= BATCH_MEMORY_BYTES
+
+
+def test_resume_onto_a_finished_table_of_another_plan_is_one_line_and_exit_2(tmp_path, capsys):
+    from hover_twin.cli import main
+
+    out = tmp_path / "t.csv"
+    common = ["sweep", "--scenario", "pitch", "--duration", "0.5", "--workers", "1", "--out", str(out)]
+    assert main([*common, "--angles", "5"]) == 0
+    capsys.readouterr()
+    assert main([*common, "--angles", "5,10", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hover-twin: error: --resume:") and "different sweep" in err, err
+    assert len(read_rows(out)) == 1  # the finished table is untouched
+
+
+@pytest.mark.parametrize("form", ["spaced", "repeated"])
+def test_controller_and_scenario_take_several_values_in_either_form(form):
+    from hover_twin.cli import build_parser
+
+    if form == "spaced":
+        argv = ["sweep", "--controller", "paper", "lqr", "--scenario", "pitch", "roll"]
+    else:
+        argv = ["sweep", "--controller", "paper", "--controller", "lqr", "--scenario", "pitch", "--scenario", "roll"]
+    args = build_parser().parse_args(argv)
+    assert args.controller == ["paper", "lqr"] and args.scenario == ["pitch", "roll"]
+    mixed = build_parser().parse_args(["sweep", "--controller", "paper", "lqr", "--controller", "paper"])
+    assert mixed.controller == ["paper", "lqr", "paper"]
+
+
+def test_the_robustness_report_marks_the_figures_of_broken_runs_machine_dependent():
+    """Past a breaking point a run is chaotic: rounding that differs between CPUs shows in its
+    digits, so the report marks those figures (and says where bit identity holds)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("robustness_study", ROOT / "scripts" / "robustness_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    cell = {"rms": 9.0, "max": 12.0, "sat": 0.5, "broken": True}
+    fine = {"rms": 0.5, "max": 1.0, "sat": 0.0, "broken": False}
+    lines = study.axis_table("sensor.noise", "", (0.1,), {("paper", 0.1): fine, ("lqr", 0.1): cell})
+    assert lines[-1].endswith("| 0.50 / 1.00 deg / 0.0 % | 9.00 / 12.00 deg / 50.0 % (broken†) |")
+    report = (ROOT / "scripts" / "report" / "robustness.md").read_text()
+    assert "machine-dependent" in report and "one machine and build" in report
+    rows = [line for line in report.splitlines() if line.startswith("|")]
+    assert any("(broken†)" in r for r in rows) and any("fails†" in r for r in rows)
+    assert not any("(broken)" in r or "fails (" in r for r in rows)
+
+
+def test_start_stop_step_is_parsed_once_for_angles_and_vary():
+    """--angles and --vary read START:STOP:STEP the same way, to the same rounding."""
+    for text in ("5:25:5", "0:1:0.1", "0:1:0.123456789012345", "0.05:0.5:0.05"):
+        angles = parse_angles(text)
+        assert tuple(sw.parse_vary(f"sensor.noise={text}").values) == angles
+    assert parse_angles("0:1:0.123456789012345")[1] == 0.123456789012  # 12 digits, as --vary always had
+    assert parse_angles("-3:3:0.7")[0] == -3.0 and parse_angles("0:1:0.1")[3] == 0.3

@@ -11,7 +11,8 @@ from typing import Any
 from ..config import load_config
 from ..metrics import compute
 from ..files import WriteFailed
-from ..output import CsvSink, check_writable
+from ..files import check_writable
+from ..output import CsvSink
 from ..params import CONTROLLERS, IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
 from ..signals import terminate_as_interrupt
@@ -107,7 +108,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except RecordingError as exc:
             raise UsageError(str(exc)) from None
     from ..plant import DEFAULT_MODEL
-    from ..simulate import cached_plant, simulate
+    from ..plant import cached_plant
+    from ..simulate import simulate
 
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running

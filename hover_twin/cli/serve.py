@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import load_config
-from ..output import check_writable
+from ..files import check_writable
 from ..result import ExitStatus
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
 
@@ -66,7 +66,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from ..files import WriteFailed, write_text
     from ..realtime.outputs import OutputFailed, OutputProcess, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
-    from ..simulate import cached_plant
+    from ..plant import cached_plant
     from .run import format_summary
 
     plant = cached_plant(config.plant, config.rates)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
 from ..params import EstimateParams, Gains
@@ -108,11 +109,3 @@ class PaperController(CompiledController):
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(N_STATE)
-
-    @property
-    def p(self) -> np.ndarray:
-        return self._state[S_P : S_P + 3]
-
-    @property
-    def eta(self) -> np.ndarray:
-        return self._state[S_ETA : S_ETA + 3]

@@ -1,13 +1,13 @@
 """Many closed-loop runs advanced together, each on its own MjData, in threads of compiled code.
 
-Every run gives the same rows as :func:`hover_twin.simulate.simulate` alone, bit for bit: both
+Every run gives the same rows as :func:`hover_twin.core.single.simulate` alone, bit for bit: both
 call :func:`hover_twin.core.loop.run_periods` on the run's own MjData with the run's own inputs
-(:func:`hover_twin.simulate.run_inputs`), so neither the batch size nor the thread count enters
+(:class:`hover_twin.core.inputs.RunInputs`), so neither the batch size nor the thread count enters
 the arithmetic. Runs whose plants differ in structure (rotors or not, motor lag or not, rotor
 reaction, tilt limit), in rates, duration, encoder resolution or controller go to separate batches
 (:func:`group_key`); inside a batch every run has its own compiled model, controller parameters
 and limits. A run that faults stops there with the status and message the single run would give
-(:mod:`hover_twin.core.faults`); the others go on.
+(:mod:`hover_twin.core.status`); the others go on.
 """
 
 from __future__ import annotations
@@ -17,17 +17,19 @@ from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import mujoco
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 import numba
 import numpy as np
 
 from ..controllers import make_controller
 from ..params import RunConfig
-from ..plant import Plant
+from ..plant import Plant, cached_plant
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from . import binding, loop
+from .binding import initial_quat
 from .inputs import RunInputs
-from .mujoco_c import quiet_engine, warning_message
-from .status import EventSchedule, describe, exit_event, saturation_event, time_fault, warning_event
+from .mujoco_c import quiet_engine
+from .status import RunLog, interrupted
 
 DEFAULT_MAX_BATCH = 256  # runs per batch; memory: n_periods x (N_STATE_COLS + signals + 8) x 8 bytes per run
 
@@ -56,15 +58,12 @@ class _RunState:
     rows: int = 0
     status: ExitStatus = ExitStatus.COMPLETED
     message: str = ""
-    sat_seen: bool = False
 
 
 class BatchRun:
     """A group of runs with equal :func:`group_key`, advanced together. Use once."""
 
     def __init__(self, configs: Sequence[RunConfig], plants: Sequence[Plant] | None = None, *, nthread: int = 0):
-        from ..simulate import cached_plant, initial_quat
-
         if not configs:
             raise ValueError("no runs")
         if len({group_key(c) for c in configs}) != 1:
@@ -105,11 +104,10 @@ class BatchRun:
         self.run_params = np.stack([binding.run_params(c) for c in configs])
         width = max(loop.run_state_size(c.faults.sensor_delay_periods) for c in configs)
         self.run_states = np.stack([binding.initial_run_state(c, g, width) for c, g in zip(configs, gust0)])
-        self.schedules = [EventSchedule(c) for c in configs]
         self.faults = np.zeros((self.nsim, loop.N_FAULT))
         self.work = np.zeros((self.nsim, loop.scratch_size(self.ncols)))
         self.status = [_RunState() for _ in configs]
-        self.events: list[list[tuple[float, str]]] = [[] for _ in configs]
+        self.logs = [RunLog(c, self.output) for c in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
 
     def run(self, progress: ProgressFn | None = None, *, copy: bool = True, stop=None) -> list[SimResult]:
@@ -138,7 +136,7 @@ class BatchRun:
             if stop is not None and stop.is_set():
                 for i in np.nonzero(active)[0].tolist():
                     st = self.status[i]
-                    st.status, st.message = ExitStatus.INTERRUPTED, f"interrupted at t = {st.rows * dt:.3f} s"
+                    st.status, st.message = interrupted(st.rows, dt)
                 return
             k1 = min(k0 + chunk, self.n)
             loop.run_batch_periods(
@@ -148,20 +146,7 @@ class BatchRun:
             for i in np.nonzero(active)[0].tolist():
                 st = self.status[i]
                 k = int(done[i])
-                self.events[i].extend(self.schedules[i].due(k))
-                status, message = describe(self.faults[i], k, dt, self.output, self.data[i])
-                if status is ExitStatus.COMPLETED:
-                    late = time_fault(self.data[i], k, dt, physics_dt)
-                    if late is not None:
-                        status, message = late
-                elif int(self.faults[i, 0]) == loop.PHYSICS_WARNING:
-                    self.events[i].append(warning_event(k, dt, warning_message(self.data[i])))
-                if not st.sat_seen and k > k0:
-                    sat = self.raw[i, k0:k, COL_SAT_MASK]
-                    if sat.any():
-                        st.sat_seen = True
-                        first = k0 + int(np.argmax(sat != 0))
-                        self.events[i].append(saturation_event(self.configs[i], first))
+                status, message = self.logs[i].chunk(self.faults[i], k0, k, self.raw[i, k0:k, COL_SAT_MASK], self.data[i])
                 st.rows, st.status, st.message = k, status, message
                 if status is not ExitStatus.COMPLETED:
                     active[i] = False
@@ -171,9 +156,7 @@ class BatchRun:
 
     def result(self, i: int, wall_time_s: float = 0.0, *, copy: bool = True) -> SimResult:
         st = self.status[i]
-        events = self.events[i]
-        if st.message:
-            events.append(exit_event(st.rows, self.rates.control_dt, st.status, st.message))
+        events = self.logs[i].close(st.status, st.message, st.rows)
         q_des = self.q_des_runs[i]
         return SimResult(
             config=self.configs[i],

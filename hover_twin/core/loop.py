@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import carray, njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -93,8 +94,8 @@ def sense(k_run, qpos, noise, dropout, run_params, run_state):
     controller gets (quat_wxyz in run_state[S_RING + 4 row : ...])."""
     sample = run_state[S_SAMPLE : S_SAMPLE + 4]
     bits = 0
-    if dropout.shape[0] > 0 and dropout[0] < run_params[R_DROPOUT]:
-        bits |= FAULT_DROPOUT  # the encoders repeat their last reading
+    if k_run > 0 and dropout.shape[0] > 0 and dropout[0] < run_params[R_DROPOUT]:
+        bits |= FAULT_DROPOUT  # the encoders repeat their last reading (the first one is always read: nothing to repeat)
     else:
         measure(qpos[0], qpos[1], qpos[2], qpos[3], noise, run_params[R_RESOLUTION], sample)
     delay = int(run_params[R_DELAY])

@@ -49,10 +49,11 @@ from pathlib import Path
 from typing import Sequence
 
 from ..params import RunConfig
+from ..plant import cached_plant
 from . import runner
 from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_batch
 from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
-from ..files import WriteFailed
+from ..files import OutputError, WriteFailed, check_writable
 from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
@@ -69,6 +70,7 @@ class SweepOutcome:
     out: Path | None = None
     lost: str = ""  # a Dask sweep cut short: "scheduler lost: ..." or "workers lost: ..."
     output_error: str = ""  # an output could not be written (the sweep stopped; the last good .part stands)
+    note: str = ""  # a Dask cluster with workers on another CPU: rows agree with a local sweep to rounding only
 
 
 def run_sweep(
@@ -102,7 +104,6 @@ def run_sweep(
     cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
     written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
     """
-    from ..output import OutputError, check_writable
     from ..signals import interrupts_deferred
 
     vary = tuple(vary)
@@ -120,6 +121,7 @@ def run_sweep(
             raise OutputError(f"--resume: {out} is a pipe or a device; resume needs a file")
         fmt = "csv"
     elif out is not None:
+        out = Path(out)
         part = part_path(out)
         if resume:
             source = part if part.exists() else (out if out.exists() else None)
@@ -158,18 +160,17 @@ def run_sweep(
     bar = Progress(total_periods, len(todo), progress)
     start = time.perf_counter()
     interrupted = False
-    lost = output_error = ""
+    lost = output_error = note = ""
     cluster = None
     try:
         if todo:
             # a model problem is bad input: report it before any run starts
-            from ..simulate import cached_plant
-
             cached_plant(todo[0].config.plant, todo[0].config.rates)
             if scheduler is not None:
                 from .dask_runner import WorkersLost, connect
 
                 cluster = connect(scheduler)  # ClusterRefused: nothing run, nothing written
+                note = cluster.note
                 try:
                     cluster.execute(todo, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
                 except WorkersLost as exc:  # and SchedulerLost: keep what came back
@@ -206,5 +207,5 @@ def run_sweep(
             output_error = str(exc)
     return SweepOutcome(
         rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall,
-        out=out, lost=lost, output_error=output_error,
+        out=out, lost=lost, output_error=output_error, note=note,
     )  # fmt: skip

@@ -1,0 +1,82 @@
+"""The package's layout rules that no other test would notice breaking."""
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "hover_twin"
+
+
+def test_every_module_with_cached_compiled_code_sets_the_cache_folder_first():
+    """numba reads its cache folder when a function is decorated: a module that defines a cached
+    function imports hover_twin._jit before its first definition (else its machine code could
+    land in, or be loaded from, a cache that does not match the sources)."""
+    for path in sorted(PACKAGE.rglob("*.py")):
+        text = path.read_text()
+        if "cache=True" not in text or path.name == "_jit.py":
+            continue
+        first_cached = next(i for i, line in enumerate(text.splitlines(), start=1) if "cache=True" in line)
+        imports = [n.lineno for n in ast.parse(text).body if isinstance(n, ast.ImportFrom) and any(a.name == "_jit" for a in n.names)]
+        assert imports, f"{path.relative_to(ROOT)} defines cached compiled functions without importing hover_twin._jit"
+        assert imports[0] < first_cached, path
+
+
+def test_the_entry_point_module_is_light():
+    """The console script imports hover_twin.cli before it can install its signal handling:
+    that import must not load the heavy libraries (their import is where a signal used to end in
+    a traceback)."""
+    code = "import sys, hover_twin.cli; print(' '.join(m for m in ('numpy', 'numba', 'mujoco', 'scipy') if m in sys.modules))"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60, check=True).stdout
+    assert out.strip() == ""
+
+
+DRIVERS = ("simulate", "sweep", "env", "cli", "recording", "realtime", "identify", "compare", "hil")
+
+
+def test_the_core_imports_no_driver():
+    """The drivers sit on the core and beside each other: nothing in hover_twin/core (nor the plant
+    or the parameters) imports a driver, at module level or inside a function."""
+    below = [*sorted((PACKAGE / "core").glob("*.py")), PACKAGE / "plant.py", PACKAGE / "params.py", PACKAGE / "config.py"]
+    for path in below:
+        level = 2 if path.parent.name == "core" else 1
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == level and node.module:
+                assert node.module.split(".")[0] not in DRIVERS, f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}"
+
+
+def test_run_bookkeeping_is_written_once():
+    """Status, messages and events of a run (core.status: RunLog, outcome, interrupted): no driver
+    words them itself, so they cannot drift apart."""
+    phrases = ("a motor reached V_max = {", "interrupted at t = {", "MuJoCo: {", "{status.value}: {message}", "time_fault(")
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path == PACKAGE / "core" / "status.py":
+            continue
+        text = path.read_text()
+        for phrase in phrases[:4]:
+            assert phrase not in text, f"{path.relative_to(ROOT)} words {phrase!r} itself (core.status.RunLog does)"
+        if path != PACKAGE / "core" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
+            assert phrases[4] not in text, f"{path.relative_to(ROOT)} checks MuJoCo's clock itself (core.status.outcome does)"
+
+
+def test_the_paper_family_is_written_once():
+    """The paper's initial angles and scenarios live in hover_twin.params; the sweep, check-gains
+    and the command's defaults are those."""
+    import inspect
+
+    from hover_twin import gains, params
+    from hover_twin.cli import build_parser
+    from hover_twin.sweep import parse_angles, plan
+
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path != PACKAGE / "params.py":
+            assert "(5.0, 10.0, 15.0, 20.0, 25.0)" not in path.read_text(), path
+    args = build_parser().parse_args(["sweep"])
+    assert parse_angles(args.angles) == params.PAPER_ANGLES
+    for function in (gains.scale_sweep, plan):
+        defaults = inspect.signature(function).parameters
+        assert defaults["angles"].default is params.PAPER_ANGLES and defaults["scenarios"].default is params.PAPER_SCENARIOS
+    assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3
