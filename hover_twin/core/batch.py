@@ -127,7 +127,7 @@ class BatchRun:
         return [self.result(i, wall, copy=copy) for i in range(self.nsim)]
 
     def _run(self, progress: ProgressFn | None, stop=None) -> None:
-        dt, physics_dt = self.rates.control_dt, self.rates.physics_dt
+        dt = self.rates.control_dt
         chunk = max(1, int(round(self.rates.control_hz)))
         active = np.ones(self.nsim, dtype=np.bool_)
         done = np.zeros(self.nsim, dtype=np.int64)

@@ -24,9 +24,9 @@ from ..controllers import make_controller
 from ..controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
 from . import binding, loop
 from .binding import initial_quat
-from .inputs import RunInputs, run_inputs
+from .inputs import RunInputs
 from .mujoco_c import quiet_engine
-from .status import OMEGA_MAX_RAD_S, RunLog, interrupted, new_fault
+from .status import RunLog, interrupted, new_fault
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..plant import Plant, cached_plant
@@ -143,7 +143,6 @@ class ClosedLoop:
         return self.view(0 if self.keep else self.table_start, rows, status, message, time.perf_counter() - start, summary)
 
     def _chunk(self, k0: int, periods) -> tuple[ExitStatus, str]:
-        config, dt = self.config, self.config.rates.control_dt
         k1 = min(k0 + self.chunk, self.n)
         if not self.keep:
             self.table_start = k0
