@@ -606,3 +606,33 @@ def test_an_interrupted_run_leaves_a_valid_recording_of_what_was_simulated(tmp_p
     assert "interrupted" in out
     simulated = float(out.split("simulated / wall time")[1].split()[0])  # what the run reports it simulated
     assert rows == round(simulated / 0.002)
+
+
+def test_an_lqr_runs_recording_shows_the_lqrs_own_parameters_signals_and_bias(tmp_path, default_recording, default_rrd):
+    """Each controller's recording shows its own: the LQR's K, Q, R, V_bias, filter and rate limit and
+    its measured angles, filtered rates and rate-limited reference, with its bias line; the paper's its
+    alpha, k, B_hat, Lambda and p, eta, e_f."""
+    from hover_twin.controllers.lqr import SIGNAL_GROUPS, twin_gain_matrix
+    from hover_twin.params import ControllerParams, LqrParams
+    from hover_twin.result import COL_CONTROLLER
+
+    lqr = LqrParams(bias_voltage=3.5)
+    config = dataclasses.replace(SHORT, controller=ControllerParams("lqr"), lqr=lqr)
+    result = recording.record_run(config, rrd=tmp_path / "lqr.rrd")
+    r = Recording(tmp_path / "lqr.rrd")
+    text = r.static_value(recording.META_PARAMETERS, "TextDocument:text")
+    assert "Quanser's LQR" in text and "Q = diag(150.0, 100.0, 100.0, 0.0, 20.0, 20.0)" in text and "V_bias = 3.5 V" in text
+    assert "alpha" not in text and "B_hat" not in text and "Lambda" not in text
+    np.testing.assert_allclose(r.static_field(recording.META_PARAMETERS, "K"), twin_gain_matrix(lqr).ravel(), rtol=1e-12)
+    assert r.static_field(recording.META_PARAMETERS, "V_bias") == 3.5
+    for key, _, names, _ in SIGNAL_GROUPS:
+        idx = [result.controller_signals.index(n) for n in names]
+        np.testing.assert_array_equal(r.values(f"controller/{key}", "Scalars:scalars", 3), result.raw[:, [COL_CONTROLLER + i for i in idx]])
+    for prefix in ("p", "eta", "ef"):
+        assert recording.CONTROLLER[prefix] not in r.entities()
+    np.testing.assert_array_equal(r.values(recording.VOLTAGE_REF, "Scalars:scalars", 2)[0], [3.5, config.actuator.max_voltage])
+    names = _view_names(tmp_path / "lqr.rrd")
+    assert {"Filtered rates (Quanser's filter) [rad/s]", "Rate-limited reference [rad]"} <= names and "Filter state p" not in names
+    paper = default_recording.static_value(recording.META_PARAMETERS, "TextDocument:text")
+    assert "alpha" in paper and "Lambda" in paper and "Quanser" not in paper
+    assert {"Filter state p", "Filtered error e_f"} <= _view_names(default_rrd)

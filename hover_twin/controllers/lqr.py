@@ -52,6 +52,12 @@ P_K, P_VBIAS, P_ZOH, P_REF_STEP, N_PARAMS = 0, 24, 25, 31, 32
 S_STARTED, S_YAW, S_YAW_DES, S_FILTER, S_REF, N_STATE = 0, 1, 2, 3, 9, 12
 
 TWO_PI = 2.0 * math.pi
+# what a recording of a run shows of this controller: (key, title, signal names, unit)
+SIGNAL_GROUPS = (
+    ("angles", "Measured angles yaw, pitch, roll", ("yaw_meas_rad", "pitch_meas_rad", "roll_meas_rad"), "rad"),
+    ("rates", "Filtered rates (Quanser's filter)", ("yaw_rate_est_rad_s", "pitch_rate_est_rad_s", "roll_rate_est_rad_s"), "rad/s"),
+    ("reference", "Rate-limited reference", ("yaw_des_rad", "pitch_des_rad", "roll_des_rad"), "rad"),
+)
 
 
 def linear_model(lqr: LqrParams) -> tuple[np.ndarray, np.ndarray]:
@@ -287,3 +293,30 @@ class LqrController(CompiledController):
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(N_STATE)
+
+
+def recorded_parameters(config) -> tuple[list[str], dict]:
+    """(markdown lines, flat values) of this controller's parameters for a run's recording."""
+    lqr = config.lqr
+    k = twin_gain_matrix(lqr)
+    lines = [
+        f"- controller: Quanser's LQR, Q = diag{tuple(lqr.q_diag)}, R = diag{tuple(lqr.r_diag)}, V_bias = {lqr.bias_voltage:g} V",
+        f"- rate filter: w_c = 2 pi {lqr.filter_cutoff_hz:g} rad/s, zeta = {lqr.filter_damping:g}; "
+        f"command rate limit {lqr.command_rate_limit_deg_s:g} deg/s",
+        "- K (rotors 1..4; columns yaw, pitch, roll, then rates, the twin's signs):",
+        "",
+        "| rotor | yaw | pitch | roll | yaw rate | pitch rate | roll rate |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [f"| {i + 1} | " + " | ".join(f"{v if abs(v) > 1e-9 else 0.0:.4g}" for v in row) + " |" for i, row in enumerate(k)]
+    flat = {
+        "K": [float(v) for v in k.ravel()], "Q_diag": list(lqr.q_diag), "R_diag": list(lqr.r_diag),
+        "V_bias": lqr.bias_voltage, "filter_cutoff_hz": lqr.filter_cutoff_hz, "filter_damping": lqr.filter_damping,
+        "command_rate_limit_deg_s": lqr.command_rate_limit_deg_s,
+    }  # fmt: skip
+    return lines, flat
+
+
+def bias_voltage(config) -> float:
+    """The voltage every motor holds at zero error (V_bias)."""
+    return config.lqr.bias_voltage

@@ -18,6 +18,12 @@ from .base import OUTPUT_VIRTUAL, CompiledController
 from .discretize import zoh
 
 KIND = 0
+# what a recording of a run shows of this controller: (key, title, signal names, unit)
+SIGNAL_GROUPS = (
+    ("p", "Filter state p", ("p1", "p2", "p3"), ""),
+    ("eta", "Filter state eta", ("eta1", "eta2", "eta3"), ""),
+    ("ef", "Filtered error e_f", ("ef1", "ef2", "ef3"), ""),
+)
 # params: law gain B_hat^-1 k (3), error gain 2 (k + alpha) (3), per axis ZOH (a11, a12, a21, a22, b1, b2) (18), bumpless
 P_GAIN, P_ERR, P_ZOH, P_BUMPLESS, N_PARAMS = 0, 3, 6, 24, 25
 # state: started, p (3), eta (3)
@@ -109,3 +115,26 @@ class PaperController(CompiledController):
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(N_STATE)
+
+
+def recorded_parameters(config) -> tuple[list[str], dict]:
+    """(markdown lines, flat values) of this controller's parameters for a run's recording."""
+    e, g, a = config.estimates, config.gains, config.actuator
+    diag = lambda v: "diag(" + ", ".join(f"{x:.5g}" for x in v) + ")"  # noqa: E731
+    lines = [
+        f"- controller: the paper's law (eqs. 17-19, 30-31), gains alpha = {tuple(g.alpha)}, k = {tuple(g.k)}, filter init {g.filter_init}",
+        f"- B_hat = {diag(e.input_gain)} N m/V^2 (b_hat {e.thrust_coef:.6g}, d_hat {e.drag_coef:.6g}, Kv_hat {e.voltage_const:.6g}, l_hat {e.arm_length:.6g})",
+        f"- **Lambda = B B_hat^-1 = {diag(config.input_gain_mismatch)}**",
+        f"- V_b = {a.bias_voltage:g} V (eq. 6)",
+    ]
+    flat = {
+        "b_hat": e.thrust_coef, "d_hat": e.drag_coef, "Kv_hat": e.voltage_const, "l_hat": e.arm_length,
+        "B_hat_diag": list(e.input_gain), "Lambda_diag": list(config.input_gain_mismatch),
+        "alpha": list(g.alpha), "k": list(g.k), "V_b": a.bias_voltage,
+    }  # fmt: skip
+    return lines, flat
+
+
+def bias_voltage(config) -> float:
+    """The voltage every motor holds at zero command (eq. 6's V_b)."""
+    return config.actuator.bias_voltage

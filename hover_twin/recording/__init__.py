@@ -54,7 +54,8 @@ entity                   series (in this order)                                 
 ``error/angle``          attitude error angle 2 acos|e_s|                            deg
 ``error/e_v``            e_v1, e_v2, e_v3 (true error quaternion's vector part)      1
 ``voltage/V``            V1, V2, V3, V4 applied (after the limit)                    V
-``voltage/reference``    bias V_b, limit V_max (V_max omitted when infinite)         V
+``voltage/reference``    the controller's bias (V_b; the LQR's V_bias), limit V_max  V
+                         (V_max omitted when infinite)
 ``controller/u``         u1, u2, u3 (virtual input, eqs. 5 and 30-31)                V^2
 ``controller/p``         p1, p2, p3 (filter state, eqs. 17-18)                       1
 ``controller/eta``       eta1, eta2, eta3 (filter state, eqs. 17-18)                 1
@@ -65,7 +66,10 @@ entity                   series (in this order)                                 
 ``events``               TextLog: "a motor reached V_max", the exit status           -
 =======================  ==========================================================  =========
 
-The ``controller/*`` entities are logged only for the signals the run's controller has.
+The ``controller/*`` entities are logged only for the signals the run's controller has: the
+paper's p, eta, e_f above, or the LQR's ``controller/angles``, ``controller/rates`` and
+``controller/reference`` (its SIGNAL_GROUPS); the parameters document shows the controller's own
+parameters (the paper's gains, B_hat, Lambda; the LQR's K, Q, R, V_bias, filter, rate limit).
 
 Metadata (all static):
 

@@ -11,6 +11,7 @@ import math
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ..controllers import bias_voltage, signal_groups
 from ..params import AXES, RunConfig
 
 APPLICATION_ID = "hover_twin"
@@ -39,7 +40,12 @@ DISTURBANCE = "disturbance/torque_B"  # only for runs with a [disturbance]
 # only for `hover-twin serve` (hover_twin.realtime): per period, us (latency NaN without a command in time), and 1 when
 # the period's command was late or missing (the previous voltages held)
 TIMING = {"lateness": "timing/lateness_us", "latency": "timing/latency_us", "late": "timing/late"}
-CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}
+CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}  # the paper's groups
+
+
+def controller_entity(key: str) -> str:
+    """The entity of a controller's signal group (the paper's keep their names; another's is controller/KEY)."""
+    return CONTROLLER.get(key, f"controller/{key}")
 META_CONFIG = "metadata/config"
 META_PARAMETERS = "metadata/parameters"
 META_SUMMARY = "metadata/summary"
@@ -62,12 +68,12 @@ def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
     style(ERROR_ANGLE, ["error angle"], [RED])
     style(ERROR_EV, ["e_v1", "e_v2", "e_v3"], TRIPLE)
     style(VOLTAGE, [f"V{i}" for i in range(1, 5)], QUAD)
-    refs = ["bias V_b"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
+    refs = [f"bias {bias_voltage(config):g} V"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
     style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
     style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], QUAD)
-    for prefix, entity in CONTROLLER.items():
-        label = "e_f" if prefix == "ef" else prefix
-        style(entity, [f"{label}{i}" for i in (1, 2, 3)], TRIPLE)
+    style(CONTROLLER["u"], ["u1", "u2", "u3"], TRIPLE)
+    for key, _, names, _ in signal_groups(config.controller.name):
+        style(controller_entity(key), [n.replace("ef", "e_f", 1) if n.startswith("ef") else n for n in names], TRIPLE)
     if config.disturbance.active:
         style(DISTURBANCE, ["tau_x (roll)", "tau_y (pitch)", "tau_z (yaw)"], TRIPLE)
     return styles
@@ -79,9 +85,10 @@ def timing_styles() -> list[tuple[str, rr.SeriesLines]]:
     return [(TIMING[key], rr.SeriesLines(names=[names[key]], colors=[color])) for key, color in zip(names, (BLUE, ORANGE, RED))]
 
 
-def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool = False) -> rrb.Blueprint:
+def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool = False, controller: str = "paper") -> rrb.Blueprint:
     """The default layout: the 3D test bed large, the time series in tabs beside it (with a
-    ``disturbance`` tab for runs that have one, a ``Timing`` tab for a real-time server's)."""
+    ``disturbance`` tab for runs that have one, a ``Timing`` tab for a real-time server's), the
+    Controller tab with the signals of ``controller``."""
 
     def plot(origin: str, name: str, unit: str = "") -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(origin=origin, name=f"{name} [{unit}]" if unit else name, plot_legend=rrb.PlotLegend(visible=True))
@@ -94,11 +101,9 @@ def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool
         row_shares=[3, 2],
         name="Voltages",
     )
-    controller = rrb.Vertical(
+    controller_tab = rrb.Vertical(
         plot(CONTROLLER["u"], "Virtual input u", "V^2"),
-        plot(CONTROLLER["p"], "Filter state p"),
-        plot(CONTROLLER["eta"], "Filter state eta"),
-        plot(CONTROLLER["ef"], "Filtered error e_f"),
+        *(plot(controller_entity(key), title, unit) for key, title, _, unit in signal_groups(controller)),
         name="Controller",
     )
     info = rrb.Vertical(
@@ -116,7 +121,7 @@ def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool
         eye_controls=rrb.EyeControls3D(position=(0.55, -0.75, 0.85), look_target=(0.0, 0.0, 0.45), eye_up=(0.0, 0.0, 1.0)),
     )
     left = rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[5, 1])
-    panels = [attitude, error, voltages, controller]
+    panels = [attitude, error, voltages, controller_tab]
     if disturbance:
         panels.append(rrb.Vertical(plot(DISTURBANCE, "External torque on the frame, body axes", "N m"), name="Disturbance"))
     if timing:

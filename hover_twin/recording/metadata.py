@@ -26,25 +26,20 @@ def _fmt(value) -> str:
 
 
 def parameters(config: RunConfig) -> dict[str, float | list[float] | str]:
-    """The parameters that shape a run, flat, with the derived B, B_hat and Lambda diagonals."""
-    p, e, g, a = config.plant, config.estimates, config.gains, config.actuator
+    """The parameters that shape a run, flat: the plant's, B's diagonal, and its controller's own."""
+    from ..controllers import recorded_parameters
+
+    p, a = config.plant, config.actuator
     return {
+        "controller": config.controller.name,
         "b": p.thrust_coef,
         "d": p.drag_coef,
         "Kv": p.voltage_const,
         "l": p.arm_length,
-        "b_hat": e.thrust_coef,
-        "d_hat": e.drag_coef,
-        "Kv_hat": e.voltage_const,
-        "l_hat": e.arm_length,
         "J": list(p.inertia),
         "J_r": p.rotor_inertia,
         "B_diag": list(p.input_gain),
-        "B_hat_diag": list(e.input_gain),
-        "Lambda_diag": list(config.input_gain_mismatch),
-        "alpha": list(g.alpha),
-        "k": list(g.k),
-        "V_b": a.bias_voltage,
+        **recorded_parameters(config)[1],
         "V_max": a.max_voltage,
         "control_hz": config.rates.control_hz,
         "physics_hz": config.rates.physics_hz,
@@ -52,27 +47,33 @@ def parameters(config: RunConfig) -> dict[str, float | list[float] | str]:
 
 
 def parameters_markdown(config: RunConfig) -> str:
-    p, e = config.plant, config.estimates
+    from ..controllers import recorded_parameters
+
+    p = config.plant
     rows = [
-        ("b, thrust coefficient [N/(rad/s)^2]", p.thrust_coef, e.thrust_coef),
-        ("d, drag coefficient [N m/(rad/s)^2]", p.drag_coef, e.drag_coef),
-        ("Kv, voltage-to-speed [rad/(s V)]", p.voltage_const, e.voltage_const),
-        ("l, pivot to motor [m]", p.arm_length, e.arm_length),
+        ("b, thrust coefficient [N/(rad/s)^2]", p.thrust_coef),
+        ("d, drag coefficient [N m/(rad/s)^2]", p.drag_coef),
+        ("Kv, voltage-to-speed [rad/(s V)]", p.voltage_const),
+        ("l, pivot to motor [m]", p.arm_length),
     ]
-    lines = ["# Parameters", "", "| parameter | plant (truth) | controller estimate |", "|---|---|---|"]
-    lines += [f"| {name} | {truth:.6g} | {est:.6g} |" for name, truth, est in rows]
+    lines = ["# Parameters", "", "| parameter | plant (truth) |", "|---|---|"]
+    lines += [f"| {name} | {truth:.6g} |" for name, truth in rows]
+    rig = [f"{k} = {_fmt(getattr(p, k))}" for k in ("joint_friction", "joint_damping", "com_offset", "thrust_deadzone_V", "thrust_linear_V") if any(_flat(getattr(p, k)))]
     lines += [
         "",
         f"- B = {_diag(p.input_gain)} N m/V^2",
-        f"- B_hat = {_diag(e.input_gain)} N m/V^2",
-        f"- **Lambda = B B_hat^-1 = {_diag(config.input_gain_mismatch)}**",
         f"- J = {_fmt(p.inertia)} kg m^2, J_r = {p.rotor_inertia:g} kg m^2, motor lag {p.motor_time_constant:g} s",
-        f"- gains alpha = {_fmt(config.gains.alpha)}, k = {_fmt(config.gains.k)}, filter init {config.gains.filter_init}",
-        f"- V_b = {config.actuator.bias_voltage:g} V, V_max = {config.actuator.max_voltage:g} V",
+        *([f"- the rig's own effects: {', '.join(rig)}"] if rig else []),
+        *recorded_parameters(config)[0],
+        f"- V_max = {config.actuator.max_voltage:g} V",
         f"- encoder {config.sensor.counts_per_rev} counts/rev, noise {config.sensor.noise:g}, seed {config.sensor.seed}",
         f"- control {config.rates.control_hz:g} Hz, physics {config.rates.physics_hz:g} Hz",
     ]
     return "\n".join(lines)
+
+
+def _flat(value) -> tuple:
+    return value if isinstance(value, tuple) else (value,)
 
 
 def static_metadata(config: RunConfig) -> list[tuple[str, object]]:

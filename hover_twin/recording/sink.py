@@ -33,11 +33,12 @@ from ..result import COL_CONTROLLER, COL_DISTURBANCE, COL_QUAT, COL_ROTOR_ANGLE,
 from ..signals import interrupts_deferred
 from . import columns as col
 from . import fill
+from ..controllers import bias_voltage, signal_groups
 from .layout import (
     APPLICATION_ID,
     ATTITUDE,
     AXES,
-    CONTROLLER,
+    controller_entity,
     DESIRED,
     DISTURBANCE,
     ERROR_ANGLE,
@@ -102,9 +103,8 @@ def _status_level(status: ExitStatus) -> str:
     return rr.TextLogLevel.ERROR
 
 
-def _signal_columns(signals: tuple[str, ...], prefix: str) -> list[int] | None:
-    """Raw-table columns of the controller signals prefix1..prefix3, or None if the controller lacks them."""
-    names = [f"{prefix}{i}" for i in (1, 2, 3)]
+def _signal_columns(signals: tuple[str, ...], names: tuple[str, ...]) -> list[int] | None:
+    """Raw-table columns of the controller signals ``names``, or None if the controller lacks them."""
     if not all(name in signals for name in names):
         return None
     return [COL_CONTROLLER + signals.index(name) for name in names]
@@ -163,11 +163,13 @@ class RecordingSink:
         self.finished = False
         p, a = config.plant, config.actuator
         self.thrust_per_V2 = p.thrust_coef * p.voltage_const**2  # F = b (Kv V)^2
-        self.refs = np.array([a.bias_voltage] + ([a.max_voltage] if math.isfinite(a.max_voltage) else []), dtype=np.float64)
+        self.refs = np.array([bias_voltage(config)] + ([a.max_voltage] if math.isfinite(a.max_voltage) else []), dtype=np.float64)
         self._axes = np.array([r.axis for r in self.scene.rotors], dtype=np.float64)  # (4, 3) hinge axes
         self._arrow_per_V2 = THRUST_ARROW_M_PER_N * self.thrust_per_V2  # arrow length = this * V^2
         if send_blueprint:
-            rec.send_blueprint(blueprint(disturbance=config.disturbance.active), make_active=False, make_default=True)
+            rec.send_blueprint(
+                blueprint(disturbance=config.disturbance.active, controller=config.controller.name), make_active=False, make_default=True
+            )
         for entity, archetype in (*self.scene.static, *series_styles(config), *static_metadata(config)):
             rec.log(entity, archetype, static=True, strict=True)
         self._worker = _Worker() if threaded else None
@@ -206,12 +208,13 @@ class RecordingSink:
     def _set_signals(self, signals: tuple[str, ...]) -> None:
         """The Scalars entities and the raw-table columns they show, once the controller's signals are known."""
         self.signals = signals
-        self.signal_cols = {prefix: _signal_columns(signals, prefix) for prefix in CONTROLLER}
+        groups_of = {"u": ("u1", "u2", "u3")} | {key: names for key, _, names, _ in signal_groups(self.config.controller.name)}
+        self.signal_cols = {key: _signal_columns(signals, names) for key, names in groups_of.items()}
         groups = [
             (VOLTAGE, list(range(COL_VOLTAGE.start, COL_VOLTAGE.stop))),
             (ROTOR_SPEED, list(range(COL_ROTOR_SPEED.start, COL_ROTOR_SPEED.stop))),
         ]
-        groups += [(CONTROLLER[prefix], cols) for prefix, cols in self.signal_cols.items() if cols is not None]
+        groups += [(controller_entity(key), cols) for key, cols in self.signal_cols.items() if cols is not None]
         if self.config.disturbance.active:
             groups.append((DISTURBANCE, list(range(COL_DISTURBANCE.start, COL_DISTURBANCE.stop))))
         self._raw_cols = np.array([c for _, cols in groups for c in cols], dtype=np.int64)

@@ -142,7 +142,7 @@ def open_recording(
             urls.append(grpc_url(connect))
         sinks = [rr.FileSink(output.fifo)] if output is not None else []
         sinks += [rr.GrpcSink(url) for url in dict.fromkeys(urls)]  # no duplicate sinks
-        rec.set_sinks(*sinks, default_blueprint=blueprint(disturbance=config.disturbance.active, timing=timing))
+        rec.set_sinks(*sinks, default_blueprint=blueprint(disturbance=config.disturbance.active, timing=timing, controller=config.controller.name))
         if threaded is None:
             threaded = threaded_by_default()
         sink = RecordingSink(rec, config, plant=plant, batch_s=batch_s, latency_s=latency_s, threaded=threaded)
