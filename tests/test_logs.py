@@ -4,7 +4,7 @@ A twin run is written as the twin's CSV and as a QUARC folder, once by :func:`ho
 and once by this test with ``scipy.io.savemat`` in QUARC's own layout (one MAT file per signal, time
 first; back = rotor 1, left = rotor 2, front = rotor 3, right = rotor 4; roll and pitch as logged, yaw
 negated), and every form reads back to the same log. Bad QUARC folders are refused in one line with
-exit 2 by every command that reads one. No file of ../shared is read: the data are the twin's own.
+exit 2 by every command that reads one. The data are the twin's own (no file of the project's notes is read).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """A rig's log fitted and judged: the closed-loop fit of identify on a QUARC folder the twin wrote
-with plant values the test hides, and compare on it. No ../shared: every log here is the twin's."""
+with plant values the test hides, and compare on it. Every log here is the twin's own."""
 
 from __future__ import annotations
 

@@ -15,16 +15,14 @@ Entities (timeline ``sim_time``, the log's time from its start):
 
 from __future__ import annotations
 
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_path
+from ..recording.document import TIMELINE, rrd_document, send_series
 from .replay import AXES, Comparison
 
 APPLICATION_ID = "hover_twin_compare"
-TIMELINE = "sim_time"
 REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR = (120, 120, 120), (31, 95, 191), (224, 96, 26)
 AXIS_COLORS = ((220, 50, 50), (50, 160, 50), (50, 90, 220))
 ROTOR_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40))
@@ -52,22 +50,11 @@ def write_overlay(c: Comparison, path: Path, report: str) -> None:
         ),
         rrb.TimePanel(state="collapsed", timeline=TIMELINE),
     )
-    with atomic_path(path, "--rrd") as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        rec.save(str(tmp), default_blueprint=blueprint)
-        try:
-            rec.send_recording_name(f"compare {c.log.path.name}")
-            times = [rr.TimeColumn(TIMELINE, duration=t)]
-            for i, axis in enumerate(AXES):
-                entity = f"compare/{axis}"
-                rec.log(entity, rr.SeriesLines(names=["reference", "rig", "twin"], colors=[REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR]), static=True)
-                table = np.column_stack([c.log.desired_deg[:n, i], c.log.angles_deg[:n, i], c.twin.euler_meas_deg[:n, i]])
-                rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=table))
-            rec.log("compare/difference", rr.SeriesLines(names=list(AXES), colors=list(AXIS_COLORS)), static=True)
-            rec.send_columns("compare/difference", indexes=times, columns=rr.Scalars.columns(scalars=c.difference_deg))
-            for entity, volts in (("compare/rig_voltage", c.log.voltage_V[:n]), ("compare/twin_voltage", c.twin.voltage_V[:n])):
-                rec.log(entity, rr.SeriesLines(names=[f"V{j}" for j in range(1, 5)], colors=list(ROTOR_COLORS)), static=True)
-                rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=np.ascontiguousarray(volts)))
-            rec.log("compare/report", rr.TextDocument(report, media_type=rr.MediaType.MARKDOWN), static=True)
-        finally:
-            rec.disconnect()
+    with rrd_document(path, APPLICATION_ID, f"compare {c.log.path.name}", blueprint) as rec:
+        for i, axis in enumerate(AXES):
+            table = np.column_stack([c.log.desired_deg[:n, i], c.log.angles_deg[:n, i], c.twin.euler_meas_deg[:n, i]])
+            send_series(rec, f"compare/{axis}", t, table, ["reference", "rig", "twin"], [REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR])
+        send_series(rec, "compare/difference", t, c.difference_deg, AXES, AXIS_COLORS)
+        for entity, volts in (("compare/rig_voltage", c.log.voltage_V[:n]), ("compare/twin_voltage", c.twin.voltage_V[:n])):
+            send_series(rec, entity, t, volts, [f"V{j}" for j in range(1, 5)], ROTOR_COLORS)
+        rec.log("compare/report", rr.TextDocument(report, media_type=rr.MediaType.MARKDOWN), static=True)

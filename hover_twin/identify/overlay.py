@@ -17,17 +17,15 @@ Entities (timeline ``sim_time``, the log's period index times the control period
 
 from __future__ import annotations
 
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_path
 from ..quat import wrap_angle
+from ..recording.document import TIMELINE, rrd_document, send_series
 from .report import Identification, format_report
 
 APPLICATION_ID = "hover_twin_identify"
-TIMELINE = "sim_time"
 AXES = ("roll", "pitch", "yaw")
 MEASURED_COLOR, SIMULATED_COLOR = (120, 120, 120), (230, 90, 20)
 RESIDUAL_COLORS = ((220, 50, 50), (50, 160, 50), (50, 90, 220))
@@ -70,31 +68,16 @@ def write_overlay(ident: Identification, path: Path, report: str | None = None) 
         ),
         rrb.TimePanel(state="collapsed", timeline=TIMELINE),
     )
-    with atomic_path(path, "--rrd") as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        rec.save(str(tmp), default_blueprint=blueprint)
-        try:
-            rec.send_recording_name(f"identify {ident.log.path.name}")
-            times = [rr.TimeColumn(TIMELINE, duration=t)]
-            for i, axis in enumerate(AXES):
-                entity = f"identify/{axis}"
-                rec.log(
-                    entity,
-                    rr.SeriesLines(names=["measured", "re-simulated"], colors=[MEASURED_COLOR, SIMULATED_COLOR]),
-                    static=True,
-                )
-                rec.send_columns(
-                    entity, indexes=times, columns=rr.Scalars.columns(scalars=np.column_stack([measured[:, i], simulated[:, i]]))
-                )
-            rec.log("identify/residual", rr.SeriesLines(names=list(AXES), colors=list(RESIDUAL_COLORS)), static=True)
-            rec.send_columns("identify/residual", indexes=times, columns=rr.Scalars.columns(scalars=residual))
-            starts = starts * dt
-            rec.log("identify/window_start", rr.SeriesPoints(names=["window start"], colors=[(0, 0, 0)]), static=True)
-            rec.send_columns(
-                "identify/window_start",
-                indexes=[rr.TimeColumn(TIMELINE, duration=starts)],
-                columns=rr.Scalars.columns(scalars=np.ones(starts.size)),
-            )
-            rec.log("identify/report", rr.TextDocument(report if report is not None else format_report(ident)), static=True)
-        finally:
-            rec.disconnect()  # writes the footer; the file is complete before the rename
+    with rrd_document(path, APPLICATION_ID, f"identify {ident.log.path.name}", blueprint) as rec:
+        for i, axis in enumerate(AXES):
+            table = np.column_stack([measured[:, i], simulated[:, i]])
+            send_series(rec, f"identify/{axis}", t, table, ["measured", "re-simulated"], [MEASURED_COLOR, SIMULATED_COLOR])
+        send_series(rec, "identify/residual", t, residual, AXES, RESIDUAL_COLORS)
+        starts = starts * dt
+        rec.log("identify/window_start", rr.SeriesPoints(names=["window start"], colors=[(0, 0, 0)]), static=True)
+        rec.send_columns(
+            "identify/window_start",
+            indexes=[rr.TimeColumn(TIMELINE, duration=starts)],
+            columns=rr.Scalars.columns(scalars=np.ones(starts.size)),
+        )
+        rec.log("identify/report", rr.TextDocument(report if report is not None else format_report(ident)), static=True)
