@@ -63,3 +63,17 @@ def config_for_log(config_path: Path | None, log) -> tuple:
         overrides["sensor"] = {"noise": 0.0}
     controller = doc.get("controller", {})
     return load_config(config_path, overrides), isinstance(controller, dict) and "name" in controller
+
+
+def exit_code(status, message: str) -> int:
+    """The exit code of a run's status (an output error also said in one line on stderr)."""
+    import sys
+
+    from ..result import ExitStatus
+
+    if status is ExitStatus.OUTPUT_ERROR:
+        print(f"hover-twin: error: {message}", file=sys.stderr)
+        return EXIT_FAULT
+    if status is ExitStatus.INTERRUPTED:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if status.ok else EXIT_FAULT

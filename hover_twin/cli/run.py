@@ -16,7 +16,7 @@ from ..output import CsvSink
 from ..params import CONTROLLERS, IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
 from ..signals import terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, finite_float, whole_number
+from .common import EXIT_FAULT, UsageError, exit_code, add_config, finite_float, whole_number
 
 
 def register(sub) -> None:
@@ -139,12 +139,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # with the CSV on standard output the summary goes to standard error
     summary_stream = sys.stderr if csv_target is not None and csv_target.stdout else sys.stdout
     print(format_summary(result), file=summary_stream)
-    if result.status is ExitStatus.OUTPUT_ERROR:
-        print(f"hover-twin: error: {result.message}", file=sys.stderr)
-        return EXIT_FAULT
-    if result.status is ExitStatus.INTERRUPTED:
-        return EXIT_INTERRUPTED
-    return EXIT_OK if result.status.ok else EXIT_FAULT
+    return exit_code(result.status, result.message)
 
 
 def _controller_label(c: RunConfig) -> str:

@@ -10,7 +10,7 @@ from typing import Any
 from ..config import load_config
 from ..files import check_writable
 from ..result import ExitStatus
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
+from .common import EXIT_FAULT, UsageError, exit_code, add_config, positive_float, whole_number
 
 
 def register(sub) -> None:
@@ -120,9 +120,4 @@ def cmd_serve(args: argparse.Namespace) -> int:
         except WriteFailed as exc:
             print(f"hover-twin: error: {exc}", file=sys.stderr)
             return EXIT_FAULT
-    if result.status is ExitStatus.OUTPUT_ERROR:
-        print(f"hover-twin: error: {result.message}", file=sys.stderr)
-        return EXIT_FAULT
-    if result.status is ExitStatus.INTERRUPTED:
-        return EXIT_INTERRUPTED
-    return EXIT_OK if result.status.ok else EXIT_FAULT
+    return exit_code(result.status, result.message)
