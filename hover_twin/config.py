@@ -16,35 +16,10 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from .params import (
-    ActuatorParams,
-    ControllerParams,
-    DisturbanceParams,
-    EstimateParams,
-    FaultParams,
-    Gains,
-    LqrParams,
-    ParameterError,
-    PlantParams,
-    RateParams,
-    RunConfig,
-    ScenarioParams,
-    SensorParams,
-)
+from .params import ParameterError, RateParams, RunConfig, ScenarioParams
 
-TABLES: dict[str, type] = {
-    "plant": PlantParams,
-    "estimates": EstimateParams,
-    "gains": Gains,
-    "actuator": ActuatorParams,
-    "sensor": SensorParams,
-    "rates": RateParams,
-    "scenario": ScenarioParams,
-    "controller": ControllerParams,
-    "lqr": LqrParams,
-    "disturbance": DisturbanceParams,
-    "faults": FaultParams,
-}
+# every table of a RunConfig, in its field order (which to_toml and so the sweep plan hash keep)
+TABLES: dict[str, type] = {f.name: typing.get_type_hints(RunConfig)[f.name] for f in dataclasses.fields(RunConfig)}
 EXTRA_TABLES = ("sweep", "env")  # read by other commands ([env]: hover_twin.env); accepted here so one file serves all
 CUSTOM_ONLY = ("track_axis", "step_deg")
 

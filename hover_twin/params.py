@@ -11,6 +11,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from . import controllers
+
 MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot (unless plant.com_offset says otherwise)
 MAX_COM_OFFSET_M = 0.05  # a centre of mass further off the pivot than this is no longer this rig
 ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia about the pivot matters
@@ -462,18 +464,15 @@ class FaultParams:
 
 MAX_SENSOR_DELAY_PERIODS = 10_000
 
-CONTROLLERS = ("paper", "lqr")
-
-
 @dataclass(frozen=True)
 class ControllerParams:
-    """Which controller runs: the paper's law or Quanser's LQR (its parameters in ``[lqr]``)."""
+    """Which controller runs: a name of :data:`hover_twin.controllers.REGISTRY` (its parameters in its own tables)."""
 
-    name: str = "paper"
+    name: str = controllers.DEFAULT
 
     def __post_init__(self):
-        if self.name not in CONTROLLERS:
-            raise ParameterError("controller.name", f"expected one of {', '.join(CONTROLLERS)}, got {self.name!r}")
+        if self.name not in controllers.NAMES:
+            raise ParameterError("controller.name", f"expected one of {', '.join(controllers.NAMES)}, got {self.name!r}")
 
 
 @dataclass(frozen=True)

@@ -240,3 +240,17 @@ def test_a_signal_during_start_up_is_interrupted_and_exit_130(tmp_path, sig, lib
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "interrupted" in stdout + stderr, stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_short_runs_summary_says_which_figures_it_has_no_data_for():
+    """A run that ends before 4 s has no tail figures: the summary says so instead of printing nan."""
+    from hover_twin.cli.run import format_summary
+    from hover_twin.params import RunConfig, ScenarioParams
+    from hover_twin.simulate import simulate
+
+    text = format_summary(simulate(RunConfig(scenario=ScenarioParams.preset("roll", duration=2.0))))
+    assert "nan" not in text
+    assert text.count("- (the run ends before 4 s)") == 2 and "- (the run ends before 10 s)" in text
+    assert "- (not within 2 deg to the end)" in text
+    full = format_summary(simulate(RunConfig()))
+    assert "the run ends" not in full and "not within" not in full

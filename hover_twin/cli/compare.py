@@ -7,7 +7,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from ..params import CONTROLLERS
+from .. import controllers
 from ..signals import interrupts_deferred, terminate_as_interrupt
 from .common import EXIT_OK, UsageError, add_config, config_for_log, finite_float
 
@@ -35,7 +35,7 @@ def register(sub) -> None:
     )
     p.add_argument("log", type=Path, metavar="LOG", help="a QUARC folder (the seven sample_data_*.mat files) or a CSV with time_s, V1..V4, roll/pitch/yaw_meas_deg and _des_deg")
     add_config(p, "the twin to compare (e.g. identify's FITTED.toml; every key optional; a QUARC log has no noise unless [sensor] noise says)")
-    p.add_argument("--controller", choices=CONTROLLERS, help="the controller the rig ran (default: lqr, or [controller] name of --config)")
+    p.add_argument("--controller", choices=controllers.NAMES, help=f"the controller the rig ran (default: {controllers.RIG_DEFAULT}, or [controller] name of --config)")
     p.add_argument("--from", dest="from_s", type=finite_float, default=0.0, metavar="S", help="also report from S s on (a held-out part)")
     p.add_argument("--horizons", type=_horizons, default=None, metavar="S,...", help="open-loop prediction horizons, s (default 0.1,0.5,2)")
     p.add_argument("--out", type=Path, metavar="REPORT.md", help="write the report (and the figure beside it, REPORT.png)")
@@ -55,7 +55,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except LogError as exc:
         raise UsageError(str(exc)) from None
     config, file_sets_controller = config_for_log(args.config, log)
-    controller = args.controller or (None if file_sets_controller else "lqr")
+    controller = args.controller or (None if file_sets_controller else controllers.RIG_DEFAULT)
     if args.from_s < 0:
         raise UsageError(f"--from: expected a time >= 0 s, got {args.from_s:g}")
     if args.from_s >= log.n * log.dt:

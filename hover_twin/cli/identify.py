@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from ..files import atomic_path, check_writable
-from ..params import CONTROLLERS
+from .. import controllers
 from ..signals import interrupts_deferred, terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, positive_float
 
@@ -43,7 +43,7 @@ def register(sub) -> None:
         "thrust_linear_V, thrust_deadzone_V)",
     )
     p.add_argument("--method", choices=("open-loop", "closed-loop"), help="open-loop for a CSV, closed-loop for a QUARC folder by default")
-    p.add_argument("--controller", choices=CONTROLLERS, help="closed loop: the controller the rig ran (default lqr, or [controller] name)")
+    p.add_argument("--controller", choices=controllers.NAMES, help=f"closed loop: the controller the rig ran (default {controllers.RIG_DEFAULT}, or [controller] name)")
     p.add_argument("--until", type=positive_float, metavar="S", help="fit only the log's first S seconds (compare --from S then judges the rest)")
     p.add_argument(
         "--out", type=Path, metavar="FITTED.toml", help="write the fitted [plant] table (every key) for hover-twin run --config"
@@ -77,7 +77,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     config, names_controller = config_for_log(args.config, log)
     method = args.method or default_method(log)
     if method == "closed-loop" and (args.controller or not names_controller):
-        config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, name=args.controller or "lqr"))
+        config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, name=args.controller or controllers.RIG_DEFAULT))
     try:
         keys = parse_keys(args.fit, default_keys(log))
     except FitKeyError as exc:

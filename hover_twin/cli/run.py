@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,8 @@ from ..metrics import compute
 from ..files import WriteFailed
 from ..files import check_writable
 from ..output import CsvSink
-from ..params import CONTROLLERS, IDEAL_OVERRIDES, SCENARIOS, RunConfig
+from .. import controllers
+from ..params import IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
 from ..signals import terminate_as_interrupt
 from .common import EXIT_FAULT, UsageError, exit_code, add_config, finite_float, whole_number
@@ -22,7 +24,7 @@ from .common import EXIT_FAULT, UsageError, exit_code, add_config, finite_float,
 def register(sub) -> None:
     run = sub.add_parser("run", help="one closed-loop run; prints a summary of the tracking metrics")
     add_config(run)
-    run.add_argument("--controller", choices=CONTROLLERS, help="paper (default) or lqr (Quanser's LQR); overrides [controller] name")
+    run.add_argument("--controller", choices=controllers.NAMES, help=f"{controllers.choices_help()}; overrides [controller] name")
     run.add_argument("--scenario", choices=SCENARIOS, help="pitch (default), roll, pitch-experiment, roll-experiment, custom, square, file")
     run.add_argument(
         "--reference",
@@ -72,6 +74,10 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return load_config(args.config, overrides)
 
 
+def _after(value: float, text: str, start_s: float) -> str:
+    return text if math.isfinite(value) else f"- (the run ends before {start_s:g} s)"
+
+
 def format_summary(result: SimResult, controller: str | None = None) -> str:
     """The summary a run prints; ``controller``: its label, if not the config's controller (a served run's client)."""
     m = compute(result)
@@ -80,15 +86,15 @@ def format_summary(result: SimResult, controller: str | None = None) -> str:
     realtime = m.duration_s / result.wall_time_s if result.wall_time_s > 0 else float("inf")
     rows = [
         ("scenario", f"{c.scenario.name}, {c.scenario.duration:g} s, initial ({roll:g}, {pitch:g}, {yaw:g}) deg, seed {c.sensor.seed}"),
-        ("controller", controller if controller is not None else _controller_label(c)),
+        ("controller", controller if controller is not None else controllers.label(c)),
         ("status", result.status.value + (f" ({result.message})" if result.message else "")),
-        ("max error angle, t >= 4 s", f"{m.max_error_deg:.3f} deg"),
-        ("RMS error angle, t >= 10 s", f"{m.rms_error_deg:.3f} deg" if m.rms_error_deg == m.rms_error_deg else "- (the run ends before 10 s)"),
-        ("max |roll|, |pitch|, |yaw| error, t >= 4 s", " / ".join(f"{v:.3f}" for v in m.max_axis_error_deg) + " deg"),
-        ("settling time (error < 2 deg)", f"{m.settling_time_s:.2f} s"),
+        ("max error angle, t >= 4 s", _after(m.max_error_deg, f"{m.max_error_deg:.3f} deg", 4)),
+        ("RMS error angle, t >= 10 s", _after(m.rms_error_deg, f"{m.rms_error_deg:.3f} deg", 10)),
+        ("max |roll|, |pitch|, |yaw| error, t >= 4 s", _after(m.max_error_deg, " / ".join(f"{v:.3f}" for v in m.max_axis_error_deg) + " deg", 4)),
+        ("settling time (error < 2 deg)", f"{m.settling_time_s:.2f} s" if math.isfinite(m.settling_time_s) else "- (not within 2 deg to the end)"),
         ("voltage min / max", f"{m.min_voltage_V:.2f} / {m.max_voltage_V:.2f} V"),
         ("periods with a motor at V_max", f"{100 * m.saturated_fraction:.2f} %"),
-        ("simulated / wall time", f"{m.duration_s:g} s / {result.wall_time_s:.2f} s ({realtime:.0f}x real time)"),
+        ("simulated / wall time", f"{m.duration_s:g} s / {result.wall_time_s:.2f} s ({realtime:.3g}x real time)"),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
@@ -140,12 +146,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary_stream = sys.stderr if csv_target is not None and csv_target.stdout else sys.stdout
     print(format_summary(result), file=summary_stream)
     return exit_code(result.status, result.message)
-
-
-def _controller_label(c: RunConfig) -> str:
-    if c.controller.name == "lqr":
-        return f"lqr (Quanser's LQR, V_bias {c.lqr.bias_voltage:g} V)"
-    return "paper (quaternion output feedback, eqs. 17-19 and 30-31)"
 
 
 class _output_failure(contextlib.AbstractContextManager):

@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..params import CONTROLLERS, PAPER_ANGLES, PAPER_SCENARIOS, SCENARIOS
+from .. import controllers
+from ..params import PAPER_ANGLES, PAPER_SCENARIOS, SCENARIOS
 from ..files import OutputError
 from ..signals import terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
@@ -28,7 +29,7 @@ def register(subparsers) -> None:
     paper = f"{PAPER_ANGLES[0]:g}:{PAPER_ANGLES[-1]:g}:{PAPER_ANGLES[1] - PAPER_ANGLES[0]:g}"  # the paper's family
     sw.add_argument("--angles", default=paper, metavar="START:STOP:STEP", help=f"initial angles in deg (default {paper}), or A,B,C")
     sw.add_argument("--scenario", nargs="+", action="extend", choices=SCENARIOS, help=f"one or more, or repeated; default {' and '.join(PAPER_SCENARIOS)}")
-    sw.add_argument("--controller", nargs="+", action="extend", choices=CONTROLLERS, help="one or more, or repeated: every run once per controller (default: the config's, paper)")
+    sw.add_argument("--controller", nargs="+", action="extend", choices=controllers.NAMES, help=f"one or more, or repeated: every run once per controller (default: the config's, {controllers.DEFAULT})")
     sw.add_argument("--vary", action="append", metavar="KEY=VALUES", help="repeatable: any config key as an axis, e.g. faults.sensor_delay_periods=0,2,5 or 'disturbance.torque_body=[[0,0,0],[0.1,0,0]]'")
     sw.add_argument("--samples", type=whole_number(1), metavar="N", help="plants drawn per initial condition (overrides sweep.samples)")
     sw.add_argument("--duration", type=positive_float, metavar="S", help="simulated time per run, s")

@@ -1,25 +1,33 @@
 """The compiled controllers, selected by ``kind`` inside compiled code.
 
-A branch per controller keeps the core's loops one cached machine-code function each (numba
-cannot cache a function that takes another compiled function as an argument). A new compiled
-controller adds its step here and a ``kind``.
+The branches come from the registry (:data:`hover_twin.controllers.REGISTRY`), plus the external
+command that the env and the real-time server write into: :data:`STEPS` is the (kind, step) of
+every compiled controller, and :func:`step` unrolls over it at compile time. One dispatch keeps
+the core's loops one cached machine-code function each (numba cannot cache a function that takes
+another compiled function as an argument); a new controller needs no line here.
 """
 
 from __future__ import annotations
 
-from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
-from numba import njit
+import warnings
 
-from . import external, lqr, paper
+from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
+from numba import literal_unroll, njit
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+from . import external, modules
+
+# the unrolled tuple of compiled steps is typed with numba's first-class function types
+warnings.filterwarnings("ignore", message="First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning)
+
+STEPS = tuple((m.KIND, m.step) for m in (*modules(), external))
+if len({kind for kind, _ in STEPS}) != len(STEPS):
+    raise ImportError(f"hover_twin.controllers: two compiled controllers share a KIND ({[kind for kind, _ in STEPS]})")
 
 
 @njit(cache=True)
 def step(kind, params, state, q_meas, q_des, cmd, internals):
-    if kind == paper.KIND:
-        paper.step(params, state, q_meas, q_des, cmd, internals)
-    elif kind == lqr.KIND:
-        lqr.step(params, state, q_meas, q_des, cmd, internals)
-    elif kind == external.KIND:
-        external.step(params, state, q_meas, q_des, cmd, internals)
-    else:
-        cmd[:] = 0.0  # unknown kind: refused before any run (make_controller); never reached
+    cmd[:] = 0.0  # an unknown kind is refused before any run (make_controller); never reached
+    for entry in literal_unroll(STEPS):
+        if kind == entry[0]:
+            entry[1](params, state, q_meas, q_des, cmd, internals)

@@ -295,6 +295,14 @@ class LqrController(CompiledController):
         return np.zeros(N_STATE)
 
 
+def make(config) -> LqrController:
+    return LqrController(config.lqr, config.rates.control_dt)
+
+
+def label(config) -> str:
+    return f"Quanser's LQR, V_bias {config.lqr.bias_voltage:g} V"
+
+
 def recorded_parameters(config) -> tuple[list[str], dict]:
     """(markdown lines, flat values) of this controller's parameters for a run's recording."""
     lqr = config.lqr

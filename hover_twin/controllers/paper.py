@@ -117,6 +117,14 @@ class PaperController(CompiledController):
         return np.zeros(N_STATE)
 
 
+def make(config) -> PaperController:
+    return PaperController(config.gains, config.estimates, config.rates.control_dt)
+
+
+def label(config) -> str:
+    return "quaternion output feedback, eqs. 17-19 and 30-31"
+
+
 def recorded_parameters(config) -> tuple[list[str], dict]:
     """(markdown lines, flat values) of this controller's parameters for a run's recording."""
     e, g, a = config.estimates, config.gains, config.actuator

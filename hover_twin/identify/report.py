@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import controllers
 from ..config import build_config, to_toml
 from ..gains import GainAnalysis, analyse, format_analysis
 from ..params import RunConfig
@@ -46,7 +47,7 @@ def identification(log: FlightLog, base: RunConfig, result: FitResult) -> Identi
     return Identification(log=log, base=base, fitted=dataclasses.replace(base, plant=result.plant), result=result)
 
 
-CLOSED_LOOP_TABLES = ("controller", "lqr", "gains", "estimates", "actuator", "sensor", "rates")  # what a closed-loop fit assumed
+CLOSED_LOOP_TABLES = ("controller", *controllers.TABLES, "actuator", "sensor", "rates")  # what a closed-loop fit assumed
 
 
 def plant_toml(ident: Identification) -> str:

@@ -11,7 +11,7 @@ import math
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..controllers import bias_voltage, signal_groups
+from ..controllers import DEFAULT as DEFAULT_CONTROLLER, bias_voltage, signal_groups
 from ..params import AXES, RunConfig
 
 APPLICATION_ID = "hover_twin"
@@ -85,7 +85,7 @@ def timing_styles() -> list[tuple[str, rr.SeriesLines]]:
     return [(TIMING[key], rr.SeriesLines(names=[names[key]], colors=[color])) for key, color in zip(names, (BLUE, ORANGE, RED))]
 
 
-def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool = False, controller: str = "paper") -> rrb.Blueprint:
+def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool = False, controller: str = DEFAULT_CONTROLLER) -> rrb.Blueprint:
     """The default layout: the 3D test bed large, the time series in tabs beside it (with a
     ``disturbance`` tab for runs that have one, a ``Timing`` tab for a real-time server's), the
     Controller tab with the signals of ``controller``."""

@@ -1,0 +1,162 @@
+"""The controller registry (hover_twin.controllers): every registered controller runs alone, in a
+batch and in a sweep, its recording shows its own parameters and signals, and no module but the
+registry and the controller's own lists it."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hover_twin import config as config_module
+from hover_twin import controllers, recording
+from hover_twin.controllers import dispatch
+from hover_twin.controllers.base import CompiledController
+from hover_twin.core.batch import run_batch
+from hover_twin.metrics import compute
+from hover_twin.recording.layout import controller_entity
+from hover_twin.params import ControllerParams, ParameterError, RunConfig, ScenarioParams
+from hover_twin.result import COL_CONTROLLER, ExitStatus
+from hover_twin.simulate import simulate
+from hover_twin.sweep import SweepSettings, run_sweep
+
+PACKAGE = Path(controllers.__file__).resolve().parents[1]
+SHORT = ScenarioParams(duration=1.0)
+SHARED_TABLES = ("plant", "actuator", "sensor", "rates", "scenario", "controller", "disturbance", "faults")
+
+
+def _config(name: str, **scenario) -> RunConfig:
+    return RunConfig(scenario=dataclasses.replace(SHORT, **scenario), controller=ControllerParams(name))
+
+
+def test_the_registry_is_what_the_config_the_command_line_and_the_dispatch_accept():
+    from hover_twin.cli import build_parser
+
+    assert controllers.NAMES == tuple(e.name for e in controllers.REGISTRY) and len(set(controllers.NAMES)) == len(controllers.NAMES)
+    assert ControllerParams().name == controllers.DEFAULT
+    with pytest.raises(ParameterError, match=r"controller.name: expected one of " + ", ".join(controllers.NAMES)):
+        ControllerParams("pid")
+    parser = build_parser()
+    for command in ("run", "sweep", "drive", "compare", "identify"):
+        sub = parser._subparsers._group_actions[0].choices[command]
+        (action,) = [a for a in sub._actions if "--controller" in a.option_strings]
+        assert tuple(action.choices) == controllers.NAMES, command
+    kinds = [kind for kind, _ in dispatch.STEPS]
+    assert kinds == [m.KIND for m in controllers.modules()] + [dispatch.external.KIND]
+    assert len(set(kinds)) == len(kinds)
+
+
+def test_every_table_of_a_run_config_is_shared_or_one_controllers():
+    """A controller's tables are RunConfig fields with a parameter dataclass; each belongs to one controller."""
+    hints = typing.get_type_hints(RunConfig)
+    owned = [t for e in controllers.REGISTRY for t in e.tables]
+    assert len(owned) == len(set(owned)) and not set(owned) & set(SHARED_TABLES)
+    assert set(f.name for f in dataclasses.fields(RunConfig)) == set(SHARED_TABLES) | set(owned)
+    assert list(config_module.TABLES) == [f.name for f in dataclasses.fields(RunConfig)]
+    for table in owned:
+        assert dataclasses.is_dataclass(hints[table]) and config_module.TABLES[table] is hints[table]
+
+
+@pytest.mark.parametrize("name", controllers.NAMES)
+def test_a_registered_controller_runs_alone_in_a_batch_and_in_a_sweep(name, tmp_path):
+    config = _config(name)
+    ctl = controllers.make_controller(config)
+    assert isinstance(ctl, CompiledController) and ctl.name == name and ctl.kind == controllers.module(name).KIND
+    alone = simulate(config)
+    assert alone.status is ExitStatus.COMPLETED and alone.raw.shape[0] == config.n_periods
+    assert controllers.label(config).startswith(f"{name} (")
+    # in a batch beside a run of another initial attitude: bit for bit the single run
+    other = _config(name, initial_euler_deg=(5.0, -5.0, 0.0))
+    batch = run_batch([config, other], nthread=1)
+    np.testing.assert_array_equal(batch[0].raw, alone.raw)
+    np.testing.assert_array_equal(batch[1].raw, simulate(other).raw)
+    # in a sweep: its rows name it and hold the single run's figures (after 4 s: a 5 s run)
+    longer = _config(name, duration=5.0)
+    outcome = run_sweep(longer, SweepSettings(), angles=(10.0,), scenarios=("pitch",), controllers=(name,), out=tmp_path / "s.csv", workers=1)
+    (row,) = outcome.rows
+    single = compute(simulate(dataclasses.replace(longer, scenario=ScenarioParams.preset("pitch", duration=5.0))))
+    assert row["controller"] == name and math.isfinite(single.max_error_deg)
+    assert row["max_error_deg"] == single.max_error_deg
+
+
+@pytest.mark.parametrize("name", controllers.NAMES)
+def test_a_registered_controllers_recording_shows_its_own_parameters_signals_and_bias(name, tmp_path):
+    from test_rerun import Recording, _view_names
+
+    config = _config(name)
+    result = recording.record_run(config, rrd=tmp_path / f"{name}.rrd")
+    r = Recording(tmp_path / f"{name}.rrd")
+    lines, flat = controllers.recorded_parameters(config)
+    text = r.static_value(recording.META_PARAMETERS, "TextDocument:text")
+    for line in lines:
+        assert line in text
+    for key, value in flat.items():
+        np.testing.assert_array_equal(np.ravel(r.static_field(recording.META_PARAMETERS, key)), np.ravel(value), err_msg=key)
+    groups = controllers.signal_groups(name)
+    views = _view_names(tmp_path / f"{name}.rrd")
+    for key, title, names, unit in groups:
+        cols = [COL_CONTROLLER + result.controller_signals.index(n) for n in names]
+        np.testing.assert_array_equal(r.values(controller_entity(key), "Scalars:scalars", len(names)), result.raw[:, cols])
+        assert (f"{title} [{unit}]" if unit else title) in views
+    own = {key for key, *_ in groups}
+    for other in controllers.NAMES:
+        for key, title, *_ in controllers.signal_groups(other):
+            if key not in own:
+                assert controller_entity(key) not in r.entities(), (name, other, key)
+    bias = r.values(recording.VOLTAGE_REF, "Scalars:scalars", 2)[0]
+    np.testing.assert_array_equal(bias, [controllers.bias_voltage(config), config.actuator.max_voltage])
+
+
+def _listings(path: Path, names: set[str], modules: set[str]) -> list[str]:
+    """Where a module names a controller: a string equal to a registered name, an import of a
+    controller's module, or ``controllers.<module>``."""
+    found = []
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in names:
+            found.append(f"{path.name}:{node.lineno}: the string {node.value!r}")
+        elif isinstance(node, ast.ImportFrom):
+            mod = node.module or ""
+            tail = mod.split(".")[-1]
+            if (tail in modules and "controllers" in mod.split(".") or node.level == 1 and tail in modules and path.parent.name == "controllers"):
+                found.append(f"{path.name}:{node.lineno}: imports {mod}")
+            if mod.endswith("controllers") or mod == "" and path.parent.name == "controllers":
+                found += [f"{path.name}:{node.lineno}: imports {a.name}" for a in node.names if a.name in modules]
+        elif isinstance(node, ast.Import):
+            found += [f"{path.name}:{node.lineno}: imports {a.name}" for a in node.names if a.name.split(".")[-1] in modules and "controllers" in a.name]
+        elif isinstance(node, ast.Attribute) and node.attr in modules and isinstance(node.value, ast.Name) and node.value.id == "controllers":
+            found.append(f"{path.name}:{node.lineno}: controllers.{node.attr}")
+    return found
+
+
+def test_no_module_lists_a_controller_but_the_registry_and_its_own():
+    """Adding a controller is its module and its entry: nothing else in the package names one."""
+    names = set(controllers.NAMES)
+    modules = {e.module for e in controllers.REGISTRY}
+    own = {PACKAGE / "controllers" / "__init__.py"} | {PACKAGE / "controllers" / f"{m}.py" for m in modules}
+    found = [hit for path in sorted(PACKAGE.rglob("*.py")) if path not in own for hit in _listings(path, names, modules)]
+    assert found == []
+
+
+def test_the_listing_check_finds_a_listing():
+    """The check above is not vacuous: the code it replaced is caught."""
+    import tempfile
+
+    names, modules = set(controllers.NAMES), {e.module for e in controllers.REGISTRY}
+    samples = [
+        'def label(c):\n    if c.controller.name == "lqr":\n        return "LQR"\n',
+        "from ..controllers.lqr import LqrController\n",
+        "from . import external, lqr, paper\n",
+        'CONTROLLERS = ("paper", "lqr")\n',
+    ]
+    with tempfile.TemporaryDirectory() as folder:
+        for i, source in enumerate(samples):
+            path = Path(folder) / "controllers" / f"m{i}.py"
+            path.parent.mkdir(exist_ok=True)
+            path.write_text(source)
+            assert _listings(path, names, modules), source
