@@ -6,7 +6,16 @@ out of ``hover_twin/__init__.py`` so that importing the package (and the ``hover
 which installs its signal handling first) does not load numba.
 """
 
+import atexit
+import contextlib
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
 import numba
+from numba.core import caching
 
 
 def _compiled_code_cache() -> None:
@@ -18,10 +27,6 @@ def _compiled_code_cache() -> None:
     subfolder named by a digest of every module of the package (compiled code is spread over
     them and reads constants of others); any change starts a fresh cache.
     """
-    import hashlib
-    import os
-    from pathlib import Path
-
     package = Path(__file__).resolve().parent
     sources = sorted(package.rglob("*.py"))
     digest = hashlib.sha256()
@@ -38,10 +43,6 @@ def _compiled_code_cache() -> None:
     if not usable:
         # numba would fall back to __pycache__ beside the sources, where the digest does not
         # protect it: compile into a folder of this process instead (removed at exit)
-        import atexit
-        import shutil
-        import tempfile
-
         folder = tempfile.mkdtemp(prefix="hover_twin-numba-")
         atexit.register(shutil.rmtree, folder, True)
     numba.config.CACHE_DIR = folder
@@ -53,10 +54,6 @@ def _cache_writes_may_fail() -> None:
     spurious I/O errors around a save, widened here to every OSError; numba's own caches in the
     same process get the same guard). Without this, the first run on a full disk ended in
     numba's traceback."""
-    import contextlib
-
-    from numba.core import caching
-
     @contextlib.contextmanager
     def ignore_failed_save(self):
         try:

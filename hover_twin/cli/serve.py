@@ -64,7 +64,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from ..core.mujoco_c import warning_message
     from ..core import loop
     from ..files import WriteFailed, write_text
-    from ..realtime.outputs import OutputFailed, OutputProcess, RunFeed
+    from ..realtime.outputs import OutputFailed, OutputProcess, OutputRefused, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..plant import cached_plant
     from .run import format_summary
@@ -93,6 +93,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 except OutputFailed as exc:
                     print(f"hover-twin: error: {exc}", file=sys.stderr)
                     return EXIT_FAULT
+                except OutputRefused as exc:
+                    raise UsageError(str(exc)) from None
             feed = RunFeed(config, server.signal_names, outputs)
             bound_host, bound_port = server.address
             print(f"hover-twin serve: listening on {bound_host}:{bound_port} (UDP), waiting for a client", file=sys.stderr, flush=True)

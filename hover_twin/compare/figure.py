@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 
+from ..files import save_figure
 from .replay import AXES, Comparison
 
 RIG_COLOR, TWIN_COLOR, REFERENCE_COLOR = "#1f5fbf", "#e0601a", "#444444"
@@ -50,8 +51,6 @@ def draw(c: Comparison):
 
 def write_figure(c: Comparison, path: Path, flag: str = "--figure") -> None:
     import matplotlib.pyplot as plt
-
-    from ..files import save_figure
 
     fig = draw(c)
     try:

@@ -9,10 +9,13 @@ import numpy as np
 
 from .. import quat
 from ..controllers import make_controller
+from ..controllers.base import OUTPUT_VIRTUAL
+from ..core.actuator import actuate
 from ..logs import FlightLog, LogError
 from ..params import RunConfig, ScenarioParams
 from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import SimResult
+from ..simulate import simulate
 from .prediction import DEFAULT_HORIZONS_S, Prediction, predict
 
 AXES = ("roll", "pitch", "yaw")
@@ -53,9 +56,6 @@ def peak(a: np.ndarray) -> np.ndarray:
 def controller_voltages(config: RunConfig, log: FlightLog) -> np.ndarray:
     """(n, 4) what the twin's controller commands when fed the log's measured and desired angles, limited
     to [0, V_max] as the rig's amplifiers do (for a virtual-input controller: after eq. 6)."""
-    from ..core.actuator import actuate
-    from ..controllers.base import OUTPUT_VIRTUAL
-
     ctl = make_controller(config)
     ctl.reset()
     q_meas = quat.from_euler_array(np.radians(log.angles_deg))
@@ -127,8 +127,6 @@ def compare(
     horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S, model_path=None,
 ) -> Comparison:  # fmt: skip
     """Replay ``log`` on the twin of ``base`` in closed loop and open loop; see :class:`Comparison`."""
-    from ..simulate import simulate
-
     config = replay_config(base, log, controller)
     plant = cached_plant(config.plant, config.rates, model_path or DEFAULT_MODEL)
     twin = simulate(config, plant=plant)

@@ -28,6 +28,8 @@ from __future__ import annotations
 import functools
 import math
 import numpy as np
+from scipy.linalg import schur
+
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
@@ -136,8 +138,6 @@ def _solution(lqr: LqrParams) -> tuple[np.ndarray, np.ndarray]:
     # eigenvalue and exactly n stable ones). Not scipy.linalg.solve_continuous_are: it leaves
     # OpenBLAS worker threads spinning for 0.1 s (as discretize.py notes for expm); the ordered
     # Schur form here does not.
-    from scipy.linalg import schur
-
     a, b = linear_model(lqr)
     r_inv = np.diag(1.0 / np.array(lqr.r_diag))
     q = np.diag(lqr.q_diag)

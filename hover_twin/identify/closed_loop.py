@@ -32,6 +32,7 @@ from scipy.stats import t as student_t
 from .. import quat
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
+from ..simulate import simulate
 from .fitting import FittedKeys
 from .parameters import Parameterization
 
@@ -93,8 +94,6 @@ class ClosedLoopProblem:
         self._cache: dict[bytes, np.ndarray] = {}
 
     def replay(self, plant: PlantParams):
-        from ..simulate import simulate
-
         return simulate(dataclasses.replace(self.config, plant=plant))
 
     def residuals(self, xs: list[np.ndarray]) -> list[np.ndarray]:

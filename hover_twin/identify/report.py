@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,8 +78,6 @@ def plant_toml(ident: Identification) -> str:
 
 def check_round_trip(text: str, ident: Identification) -> None:
     """The written table gives back the fitted plant (raises if the formatting lost a digit)."""
-    import tomllib
-
     plant = build_config(tomllib.loads(text)).plant
     if plant != ident.fitted.plant:  # pragma: no cover - to_toml writes repr() of every float
         raise AssertionError(f"the [plant] table does not round-trip: {plant} != {ident.fitted.plant}")

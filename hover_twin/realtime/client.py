@@ -20,8 +20,9 @@ import numpy as np
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
-from ..controllers import dispatch
+from ..controllers import dispatch, make_controller
 from ..core.actuator import actuate
+from ..core.inputs import RunInputs
 from ..core.sensor import initial_measurement, rebuild
 from ..params import RunConfig
 from .packets import (
@@ -174,9 +175,6 @@ class Driver:
     """``config``'s controller, ready to answer state packets (compiled before the first one comes)."""
 
     def __init__(self, config: RunConfig):
-        from ..controllers import make_controller
-        from ..core.inputs import RunInputs
-
         ctl = make_controller(config)
         self.kind, self.output, self.params, self.state = ctl.kind, ctl.output, ctl.params, ctl.initial_state()
         self.bias, self.vmax = float(config.actuator.bias_voltage), float(config.actuator.max_voltage)

@@ -151,11 +151,15 @@ class OutputFailed(Exception):
     """An output of the served run could not be written (the text names the flag, path and error)."""
 
 
+class OutputRefused(ValueError):
+    """An output option that cannot be opened (a recording option): bad input, one line."""
+
+
 class OutputProcess:
     """The parent's side: the child process, the thread that writes to it, the thread that reads from it.
 
     ``csv``, ``rrd``: paths as given on the command line (checked by the caller), or None;
-    ``spawn``, ``connect``: as ``hover-twin serve``'s. Raises UsageError for an output that cannot
+    ``spawn``, ``connect``: as ``hover-twin serve``'s. Raises OutputRefused for an output that cannot
     be opened (a recording option)."""
 
     def __init__(self, config: RunConfig, signal_names, *, csv=None, rrd=None, spawn=False, connect=None, timing=True):
@@ -181,10 +185,8 @@ class OutputProcess:
         self._reader.start()
         self._ready.wait(120.0)
         if self._usage is not None:
-            from ..cli.common import UsageError
-
             self.close()
-            raise UsageError(self._usage)
+            raise OutputRefused(self._usage)
         if not self._ready.is_set() or self.error is not None:
             self.close()
             raise OutputFailed(self.error or "the output process did not start")

@@ -8,6 +8,8 @@ import rerun as rr
 
 from .. import __version__
 from ..config import to_toml
+from ..controllers import recorded_parameters
+from ..metrics import compute
 from ..params import RunConfig
 from ..result import SimResult
 from .layout import META_CONFIG, META_PARAMETERS, META_SUMMARY
@@ -27,8 +29,6 @@ def _fmt(value) -> str:
 
 def parameters(config: RunConfig) -> dict[str, float | list[float] | str]:
     """The parameters that shape a run, flat: the plant's, B's diagonal, and its controller's own."""
-    from ..controllers import recorded_parameters
-
     p, a = config.plant, config.actuator
     return {
         "controller": config.controller.name,
@@ -47,8 +47,6 @@ def parameters(config: RunConfig) -> dict[str, float | list[float] | str]:
 
 
 def parameters_markdown(config: RunConfig) -> str:
-    from ..controllers import recorded_parameters
-
     p = config.plant
     rows = [
         ("b, thrust coefficient [N/(rad/s)^2]", p.thrust_coef),
@@ -89,8 +87,6 @@ def static_metadata(config: RunConfig) -> list[tuple[str, object]]:
 
 def summary(result: SimResult, metrics=None, rows: int | None = None) -> dict:
     """Exit status, metrics (computed from ``result`` unless given) and versions of a run, flat (for AnyValues)."""
-    from ..metrics import compute
-
     values: dict = {"hover_twin_version": __version__, "rerun_sdk_version": rr.__version__, "mujoco_version": mujoco.__version__}
     values["status"] = result.status.value
     values["message"] = result.message

@@ -26,6 +26,7 @@ import uuid
 import numpy as np
 import rerun as rr
 
+from ..core import loop
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..plant import cached_plant
@@ -74,11 +75,7 @@ def threaded_by_default() -> bool:
     loop of ``simulate`` releases the GIL (``nogil``) while it simulates, so that the sink's work
     runs beside the simulation. With a loop that holds the GIL a worker thread cannot run beside
     it and only adds hand-overs of the GIL: measured slower than sending inline."""
-    try:
-        from ..core import loop
-    except ImportError:
-        return False
-    return bool(getattr(getattr(loop, "run_periods", None), "targetoptions", {}).get("nogil", False))
+    return bool(loop.run_periods.targetoptions.get("nogil", False))
 
 
 def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

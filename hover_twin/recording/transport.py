@@ -24,6 +24,7 @@ from ..files import Target, WriteFailed
 from ..params import RunConfig
 from ..result import SimResult
 from ..signals import interrupts_deferred
+from ..simulate import simulate
 from .layout import blueprint
 from .rrd_output import RrdOutput
 from .sink import DEFAULT_BATCH_S, DEFAULT_LATENCY_S, RecordingSink, new_recording, threaded_by_default
@@ -191,8 +192,6 @@ def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:
 
 def record_run(config: RunConfig, *, plant=None, **sinks) -> SimResult:
     """Simulate ``config`` and record it (``rrd=``, ``spawn=``, ``connect=`` as in :func:`open_recording`)."""
-    from ..simulate import simulate
-
     with open_recording(config, plant=plant, **sinks) as sink:
         result = simulate(config, plant=plant, on_chunk=sink, chunk_periods=sink.chunk_periods)
         sink.finish(result)
