@@ -208,6 +208,19 @@ def test_resume_refuses_another_plan_and_a_stale_part(tmp_path):
     assert plan_hash(base, SweepSettings(), "diagonal", (5,), ("pitch",)) != plan_hash(base, SweepSettings(seed=1), "diagonal", (5,), ("pitch",))
 
 
+def test_the_plan_hash_of_an_unchanged_plan_is_pinned():
+    """--resume ties a table to its plan by this hash: the same plan must keep its value across versions."""
+    from hover_twin.sweep import parse_vary
+
+    assert plan(RunConfig(), SweepSettings())[0].plan_hash == "677cd47cd8abdcab"
+    assert plan_hash(RunConfig(), SweepSettings(), "diagonal", parse_angles("5:25:5"), ("pitch", "roll")) == "677cd47cd8abdcab"
+    vary = (parse_vary("faults.sensor_delay_periods=0,2"),)
+    settings = SweepSettings(samples=2, thrust_coef=0.1)
+    specs = plan(short(), settings, ics="grid", angles=(5.0, 10.0), scenarios=("roll",), controllers=("paper", "lqr"), vary=vary)
+    assert {s.plan_hash for s in specs} == {"03b19f7dfc2a0f1b"}
+    assert plan_hash(short(), settings, "grid", (5.0, 10.0), ("roll",), ("paper", "lqr"), vary) == "03b19f7dfc2a0f1b"
+
+
 def test_interrupt_keeps_the_finished_batches(tmp_path, monkeypatch):
     base = short(1.0)
     out = tmp_path / "s.csv"
