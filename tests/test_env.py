@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import hover_twin.env  # noqa: F401  (registers HoverTwin-v0)
-import hover_twin.core.lanes
+import hover_twin.env.lanes
 from hover_twin.config import ConfigError, build_config
 from hover_twin.controllers import make_controller
 from hover_twin.core.actuator import eq6
@@ -109,7 +109,7 @@ def test_paper_controller_through_the_env_reproduces_the_default_run_bit_for_bit
 @pytest.mark.parametrize("table", [True, False], ids=["reference-table", "reference-by-chunk"])
 def test_voltages_by_eq6_with_every_fault_and_stream_and_another_seed_reproduce_the_run(table, monkeypatch):
     if not table:  # as an episode too long for one table of the reference computes it
-        monkeypatch.setattr(hover_twin.core.lanes, "REFERENCE_TABLE_MAX_PERIODS", 0)
+        monkeypatch.setattr(hover_twin.env.lanes, "REFERENCE_TABLE_MAX_PERIODS", 0)
     result = simulate(FAULTY)
     assert result.status is ExitStatus.COMPLETED and result.raw[:, 27].astype(int).any()  # faults were active
     env = HoverEnv(dataclasses.replace(FAULTY, sensor=dataclasses.replace(FAULTY.sensor, seed=0)), action="voltage")

@@ -58,7 +58,7 @@ def test_run_bookkeeping_is_written_once():
         text = path.read_text()
         for phrase in phrases[:4]:
             assert phrase not in text, f"{path.relative_to(ROOT)} words {phrase!r} itself (core.status.RunLog does)"
-        if path != PACKAGE / "core" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
+        if path != PACKAGE / "env" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
             assert phrases[4] not in text, f"{path.relative_to(ROOT)} checks MuJoCo's clock itself (core.status.outcome does)"
 
 
@@ -80,3 +80,40 @@ def test_the_paper_family_is_written_once():
         defaults = inspect.signature(function).parameters
         assert defaults["angles"].default is params.PAPER_ANGLES and defaults["scenarios"].default is params.PAPER_SCENARIOS
     assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3
+
+
+def test_the_observation_and_reward_live_in_the_env():
+    """The env's observation layout, observe and reward are hover_twin.env's (env/observation.py,
+    stepped by env/step.py), not the core's; and the package has one vector.py (the vector env)."""
+    words = ("def observe", "def reward", "O_OBS", "O_REWARD", "W_ERROR", "N_OBS")
+    for path in sorted((PACKAGE / "core").glob("*.py")):
+        text = path.read_text()
+        for word in words:
+            assert word not in text, f"{path.relative_to(ROOT)} holds {word!r} (the env's observation and reward live in hover_twin/env)"
+    assert [p.relative_to(ROOT) for p in PACKAGE.rglob("vector.py")] == [Path("hover_twin/env/vector.py")]
+    from hover_twin.env import observation, step
+
+    assert step.observe is observation.observe and step.reward is observation.reward
+    assert observation.N_OBS == 12 and observation.N_OUT == observation.O_REWARD + 1
+
+
+def test_the_compiled_env_side_imports_without_gymnasium():
+    """serve steps the twin through the env's compiled side without the ``env`` extra: with gymnasium
+    not importable, hover_twin.env's step, observation and lanes and the real-time server import,
+    and naming a Gymnasium class says how to install the extra."""
+    code = """
+import sys
+sys.modules["gymnasium"] = None  # import gymnasium raises ImportError
+import hover_twin.env.lanes, hover_twin.env.observation, hover_twin.env.step, hover_twin.realtime.server
+import hover_twin.env
+for name in ("HoverEnv", "HoverVectorEnv"):
+    try:
+        getattr(hover_twin.env, name)
+    except ImportError as exc:
+        print(exc)
+print(sorted(m for m in sys.modules if m.startswith("gymnasium")))
+"""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120, check=True).stdout
+    message = "hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'"
+    assert out.splitlines() == [message, message, "['gymnasium']"]  # the blocked entry only

@@ -12,28 +12,44 @@
 :class:`HoverEnv` (:mod:`.single`) steps one control period of the run's compiled core per call,
 with the agent's action as the command of the external controller;
 :class:`HoverVectorEnv` (:mod:`.vector`) steps many in threads. The reward and its weights
-(``[env]`` table): :class:`EnvParams` (:mod:`.settings`).
+(``[env]`` table): :class:`EnvParams` (:mod:`.settings`). The compiled side, which the real-time
+server shares and which needs no gymnasium: :mod:`.step` (a period of a lane, the packed
+workspace), :mod:`.observation` (the observation and the reward), :mod:`.lanes` (the lanes and
+their resets); without gymnasium, naming :class:`HoverEnv` or :class:`HoverVectorEnv` raises the
+ImportError that says how to install it.
 """
 
 from __future__ import annotations
 
-try:
-    import gymnasium
-except ImportError as exc:  # an optional extra
-    raise ImportError("hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'") from exc
-
 from .settings import EnvParams, env_params
-from .single import HoverEnv
-from .vector import HoverVectorEnv
 
 ENV_ID = "HoverTwin-v0"
+GYM_CLASSES = {"HoverEnv": "single", "HoverVectorEnv": "vector"}  # imported when first named (they need gymnasium)
 
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="hover_twin.env.single:HoverEnv",
-        vector_entry_point="hover_twin.env.vector:HoverVectorEnv",
-        nondeterministic=False,
-    )
+try:
+    import gymnasium
+except ImportError:  # an optional extra: the compiled side (step, observation, lanes) works without it
+    gymnasium = None
+else:
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="hover_twin.env.single:HoverEnv",
+            vector_entry_point="hover_twin.env.vector:HoverVectorEnv",
+            nondeterministic=False,
+        )
+
+
+def __getattr__(name: str):
+    if name not in GYM_CLASSES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if gymnasium is None:
+        raise ImportError("hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'")
+    import importlib
+
+    value = getattr(importlib.import_module(f"{__name__}.{GYM_CLASSES[name]}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = ["ENV_ID", "EnvParams", "HoverEnv", "HoverVectorEnv", "env_params"]

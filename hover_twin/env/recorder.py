@@ -11,11 +11,12 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from ..core import loop, vector
+from ..core import loop
 from ..core.mujoco_c import warning_message
 from ..core.status import RunLog
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, ExitStatus, SimResult
+from . import step
 from .lanes import Lanes
 
 
@@ -86,7 +87,7 @@ class EpisodeRecorder:
         if self._sink is None:
             return
         lanes, i = self.lanes, self.lane
-        k0, k1 = int(lanes.counters[i, vector.BASE]), lanes.period(i)
+        k0, k1 = int(lanes.counters[i, step.BASE]), lanes.period(i)
         if k1 <= k0 or k1 <= self._recorded:
             return
         self._log.due(k1)
@@ -111,7 +112,7 @@ class EpisodeRecorder:
         if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
             self._log.warning(k, warning_message(lanes.data[i]))
         self._log.close(status, message, k)
-        k0 = min(int(lanes.counters[i, vector.BASE]), k)
+        k0 = min(int(lanes.counters[i, step.BASE]), k)
         try:
             sink.finish(self._view(k0, k, status, message))
         except Exception as exc:

@@ -11,20 +11,21 @@ import numpy as np
 from gymnasium import spaces
 
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
-from ..core import vector
 from ..params import AXES, RunConfig
 from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
+from . import observation, step
 from .lanes import SEED_BOUND, Lanes, episode_config
 from .recorder import EpisodeRecorder
 from .settings import ACTIONS, EnvParams, resolve
 
-O_OBS, N_OBS = vector.O_OBS, vector.N_OBS
+O_OBS, N_OBS = observation.O_OBS, observation.N_OBS
 O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD = (
-    vector.O_QUAT, vector.O_OMEGA, vector.O_ERROR, vector.O_VOLTAGE, vector.O_SAT, vector.O_TIME, vector.O_REWARD,
+    observation.O_QUAT, observation.O_OMEGA, observation.O_ERROR, observation.O_VOLTAGE, observation.O_SAT, observation.O_TIME,
+    observation.O_REWARD,
 )  # fmt: skip
 RUNNING, TERMINATED, TRUNCATED, REFILL, BAD_ACTION, ENDED = (
-    vector.RUNNING, vector.TERMINATED, vector.TRUNCATED, vector.REFILL, vector.BAD_ACTION, vector.ENDED,
+    step.RUNNING, step.TERMINATED, step.TRUNCATED, step.REFILL, step.BAD_ACTION, step.ENDED,
 )  # fmt: skip
 COMPLETED = ExitStatus.COMPLETED
 F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled step is kept compiled for
@@ -131,7 +132,7 @@ class HoverEnv(gym.Env):
         self.episode_config: RunConfig | None = None  # the run of the current episode (its seed in sensor.seed)
         self.episodes = 0
         self._out = self.lanes.out[0]
-        self._step = vector.step_one
+        self._step = step.step_one
         self._args = (0, *self.lanes.args)
         self.recorder = EpisodeRecorder(self.lanes, 0, self.rrd, self.plant) if self.rrd is not None else None
 
@@ -196,7 +197,7 @@ class HoverEnv(gym.Env):
             if late is None:
                 self._raise_recording_error()
                 return o[:N_OBS], o.item(O_REWARD), False, False, info_of(o)
-            lanes.counters[0, vector.DONE] = 1
+            lanes.counters[0, step.DONE] = 1
             status, message = late
             code = TERMINATED
         else:

@@ -12,11 +12,11 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
-from ..core import vector
 from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
 from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
+from . import observation, step
 from .lanes import SEED_BOUND, Lanes, episode_config
 from .recorder import EpisodeRecorder
 from .settings import ACTIONS, EnvParams, resolve
@@ -149,7 +149,7 @@ class HoverVectorEnv(VectorEnv):
         infos = self._infos(out, np.ones(n, dtype=np.bool_), None)
         if self.recorder is not None:
             self.recorder.raise_error()
-        return np.ascontiguousarray(out[:, : vector.N_OBS]), infos
+        return np.ascontiguousarray(out[:, : observation.N_OBS]), infos
 
     # -- steps ---------------------------------------------------------------------------------
 
@@ -168,19 +168,19 @@ class HoverVectorEnv(VectorEnv):
             active = ~done
         else:
             active = self._all
-        codes.fill(vector.RUNNING)
+        codes.fill(step.RUNNING)
         with quiet_engine():  # shared with runs in other threads (env_periods runs without the GIL)
             if self.nthread:
                 self._threaded(active, actions)
             else:
-                vector.env_periods(active, *lanes.args, actions, codes)
+                step.env_periods(active, *lanes.args, actions, codes)
         terminated = np.zeros(self.num_envs, dtype=np.bool_)
         truncated = np.zeros(self.num_envs, dtype=np.bool_)
         messages = None
         if codes.any():  # something other than a plain step: refills, ends of episodes
             messages = self._outcomes(codes, terminated, truncated)
         out = lanes.out.copy()
-        rewards = out[:, vector.O_REWARD]
+        rewards = out[:, observation.O_REWARD]
         if self._any_done:
             rewards[done] = 0.0  # the reset step's (its out row holds no reward anyway)
         infos = self._infos(out, done if self._any_done else None, messages)
@@ -188,7 +188,7 @@ class HoverVectorEnv(VectorEnv):
         self._any_done = messages is not None
         if self.recorder is not None:
             self.recorder.raise_error()  # a recording that failed in this step, now that the lanes are complete
-        return np.ascontiguousarray(out[:, : vector.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
+        return np.ascontiguousarray(out[:, : observation.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
 
     def _threaded(self, active, actions) -> None:
         import numba
@@ -196,23 +196,23 @@ class HoverVectorEnv(VectorEnv):
         previous = numba.get_num_threads()
         numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:
-            vector.env_periods(active, *self.lanes.args, actions, self._codes)
+            step.env_periods(active, *self.lanes.args, actions, self._codes)
         finally:
             numba.set_num_threads(previous)
 
     def _outcomes(self, codes, terminated, truncated) -> dict[int, str] | None:
         """Refill the lanes that need it; mark the ended ones with the run's status. The messages of the ended ones."""
         lanes = self.lanes
-        if codes.min() < vector.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
+        if codes.min() < step.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
             raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
-        for i in np.flatnonzero(codes == vector.REFILL).tolist():
+        for i in np.flatnonzero(codes == step.REFILL).tolist():
             if self._recorder_of(i) is not None:
                 self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(i)
             if lanes.clock_fault(i) is not None:
-                lanes.counters[i, vector.DONE] = 1
-                codes[i] = vector.TERMINATED
-        ended = np.flatnonzero((codes == vector.TERMINATED) | (codes == vector.TRUNCATED)).tolist()
+                lanes.counters[i, step.DONE] = 1
+                codes[i] = step.TERMINATED
+        ended = np.flatnonzero((codes == step.TERMINATED) | (codes == step.TRUNCATED)).tolist()
         if not ended:
             return None
         messages = {}
@@ -220,7 +220,7 @@ class HoverVectorEnv(VectorEnv):
             status, message = lanes.status(i)
             self._status[i] = status
             messages[i] = message
-            if status is not COMPLETED or codes[i] == vector.TERMINATED:
+            if status is not COMPLETED or codes[i] == step.TERMINATED:
                 terminated[i] = True
             else:
                 truncated[i] = True
@@ -235,7 +235,7 @@ class HoverVectorEnv(VectorEnv):
     def _infos(self, out: np.ndarray, began: np.ndarray | None, messages: dict[int, str] | None) -> dict[str, Any]:
         """Views into this step's copy of the out rows; the masks of the keys every environment has are one
         read-only array."""
-        o = vector
+        o = observation
         every = self._every
         infos: dict[str, Any] = {
             "quat_wxyz": out[:, o.O_QUAT : o.O_QUAT + 4],

@@ -3,7 +3,7 @@
 - :mod:`.packets`: the state and command packets (the rig's I/O: three encoder counts in, four
   motor voltages out, every control period).
 - :mod:`.server`: one run paced by the wall clock, stepped one period at a time through the
-  run's compiled core (:class:`~hover_twin.core.lanes.Lanes`, as the Gymnasium environment), its
+  run's compiled core (:class:`~hover_twin.env.lanes.Lanes`, as the Gymnasium environment), its
   I/O over UDP.
 - :mod:`.outputs`: the run's CSV and Rerun outputs, written by a child process the paced loop
   hands its rows to.

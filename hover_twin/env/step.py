@@ -1,5 +1,6 @@
 """Environments stepped one control period at a time, alone or many in threads: the compiled side of
-:mod:`hover_twin.env`.
+:mod:`hover_twin.env` (also the real-time server's, :mod:`hover_twin.realtime`), importable without
+gymnasium.
 
 An environment is a run whose controller is :class:`~hover_twin.controllers.external.ExternalCommand`:
 :func:`env_period` writes the agent's action into that controller's state and calls
@@ -7,18 +8,10 @@ An environment is a run whose controller is :class:`~hover_twin.controllers.exte
 run's own sensor, actuator shim, V_max limit and saturation flags, fault checks, row layout and
 physics substeps; there is no second copy of the loop. Around that one call:
 
-- :func:`observe`: what the controller of the next period will see, before the agent chooses its
-  action: the sample that ``run_periods``'s own :func:`~hover_twin.core.loop.sense` takes at the
-  start of that period. ``sense`` is called here on the run state and the two places it writes
-  (the last encoder sample and its slot of the delay line) are put back, so the next period's
-  ``run_periods`` takes the same sample from the same state: the observation is the measured
-  quaternion that period's controller gets, bit for bit, quantised, noisy, delayed and dropped
-  out as configured. Also the desired quaternion and its rate, the true attitude and omega_B and
-  the error angle at that time.
 - the check of the state after the period (:func:`~hover_twin.core.loop.check_state`, which the
   run makes at the start of the next period it runs): divergence ends the episode at the step
   that caused it, with the fault code (so the status and message) the run gives.
-- the reward.
+- the observation of the next period and the reward (:mod:`hover_twin.env.observation`).
 
 :func:`env_periods` advances every active environment by one period in ``prange`` threads, each on
 its own MjData with its own period counter (after autoresets the environments of a vector are at
@@ -41,63 +34,48 @@ array argument, a step's whole Python budget a few us):
   period is BASE + C returns REFILL: the caller moves row C to row 0 and draws the next C periods.
 - ``rows`` (R, columns): the run's row of period k goes to row (k - BASE) mod R (R = C keeps the
   rows of a chunk for a recording, R = 1 only the last).
-- ``out`` (N_OUT): the observation (O_OBS, N_OBS values), then for ``info`` the true quat_wxyz and
-  omega_B, the error angle (deg), the applied voltages and saturation mask of the period just run,
-  the time of the observation; the reward of the step.
-- ``weights``: W_ERROR (per rad^2), W_EFFORT (per V^2), W_TERMINATION (per period left).
+- ``out`` (N_OUT) and ``weights`` (N_WEIGHTS): in the layouts of :mod:`hover_twin.env.observation`.
 - ``work``: each environment's scratch for :func:`~hover_twin.core.loop.run_periods` (a step allocates nothing).
 """
 
 from __future__ import annotations
 
 import ctypes
-import math
 
 import numpy as np
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import carray, njit, prange
 
 from ..controllers.base import OUTPUT_VIRTUAL
-from ..quat import error_angle
-from ..result import COL_SAT_MASK, COL_VOLTAGE
-from . import mujoco_c
-from .loop import (
+from ..core import mujoco_c
+from ..core.loop import (
     N_FAULT,
     N_POINTERS,
     N_SIZES,
     OK,
     P_QPOS,
     P_QVEL,
-    R_DELAY,
-    R_DT,
     R_NORM_TOL,
     R_OMEGA_MAX_SQ,
     R_SUBSTEPS,
-    S_RING,
-    S_SAMPLE,
     Z_NQ,
     Z_NV,
     _as_pointer,
     check_state,
     run_periods,
     scratch_size,
-    sense,
 )
+from ..result import COL_SAT_MASK, COL_VOLTAGE
+from .observation import DEG_PER_RAD, N_OUT, N_WEIGHTS, O_ERROR, O_REWARD, O_SAT, O_VOLTAGE, observe, reward
 
 # counters
 K, BASE, N, DONE, N_COUNTERS = 0, 1, 2, 3, 4
-# out: observation [q_meas (4), q_des (4), dq_des/dt (4)], then info and reward
-O_OBS, O_MEAS, O_DES, O_RATE, N_OBS = 0, 0, 4, 8, 12
-O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD, N_OUT = 12, 16, 19, 20, 24, 25, 26, 27
-# weights
-W_ERROR, W_EFFORT, W_TERMINATION, N_WEIGHTS = 0, 1, 2, 3
 # step outcomes
 ENDED, BAD_ACTION, RUNNING, TERMINATED, TRUNCATED, REFILL = -2, -1, 0, 1, 2, 3
 # pointers: binding.pointers' columns, then MuJoCo's warning handler slot, the quiet handler and the timer slot
 P_WARN_SLOT, P_QUIET, P_TIME_SLOT, N_ENV_POINTERS = N_POINTERS, N_POINTERS + 1, N_POINTERS + 2, N_POINTERS + 3
 
 V0 = COL_VOLTAGE.start
-DEG_PER_RAD = 180.0 / math.pi
 
 # -- the packed workspace ------------------------------------------------------------------------
 
@@ -128,7 +106,7 @@ HEADER = H_OFFSETS + len(REGIONS)
 def env_pointers(plant, data) -> np.ndarray:
     """:func:`hover_twin.core.binding.pointers` of one environment's MjData, then the warning slot, the quiet handler
     and the timer slot."""
-    from .binding import pointers
+    from ..core.binding import pointers
 
     warn_slot, time_slot = mujoco_c.engine_slots()
     extra = np.array([ctypes.addressof(warn_slot), mujoco_c._ignore_warning.address, ctypes.addressof(time_slot)], dtype=np.uintp)
@@ -231,37 +209,6 @@ def _restore_engine(pointers, previous):
 
 
 @njit(cache=True)
-def observe(i, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dropout, counters, out):
-    """The observation of period K of environment i and the true state at its start into out[i]; returns the error angle (rad)."""
-    ptr = pointers[i]
-    qpos = carray(_as_pointer(ptr[P_QPOS]), (sizes[Z_NQ],), np.float64)
-    qvel = carray(_as_pointer(ptr[P_QVEL]), (sizes[Z_NV],), np.float64)
-    rp, rs, o = run_params[i], run_states[i], out[i]
-    k = counters[i, K]
-    j = k - counters[i, BASE]
-    own = S_RING + 4 * (k % (int(rp[R_DELAY]) + 1))  # the slot of the delay line sense writes
-    s0, s1, s2, s3 = rs[S_SAMPLE], rs[S_SAMPLE + 1], rs[S_SAMPLE + 2], rs[S_SAMPLE + 3]
-    r0, r1, r2, r3 = rs[own], rs[own + 1], rs[own + 2], rs[own + 3]
-    _, slot = sense(k, qpos, noise[i, j], dropout[i, j : j + 1], rp, rs)
-    at = S_RING + 4 * slot
-    for c in range(4):
-        o[O_MEAS + c] = rs[at + c]
-    rs[S_SAMPLE], rs[S_SAMPLE + 1], rs[S_SAMPLE + 2], rs[S_SAMPLE + 3] = s0, s1, s2, s3
-    rs[own], rs[own + 1], rs[own + 2], rs[own + 3] = r0, r1, r2, r3
-    qd = q_des[i, j]
-    for c in range(4):
-        o[O_DES + c] = qd[c]
-        o[O_RATE + c] = q_rate[i, j, c]
-        o[O_QUAT + c] = qpos[c]
-    for c in range(3):
-        o[O_OMEGA + c] = qvel[c]
-    theta = error_angle(qpos, qd)
-    o[O_ERROR] = theta * DEG_PER_RAD
-    o[O_TIME] = k * rp[R_DT]
-    return theta
-
-
-@njit(cache=True)
 def env_period(
     i, kind, output, ctl_params, cmds, pointers, sizes, run_params, run_states, faults, q_des, q_rate, noise, gusts, dropout,
     rows, counters, out, weights, work, action,
@@ -287,13 +234,12 @@ def env_period(
         kind, output, ctl_params, cmd, pointers[i], sizes, rp, rs, k, q_des[i, j : j + 1], noise[i, j : j + 1], gust,
         dropout[i, j : j + 1], rows[i, r : r + 1], fault, work[i],
     )  # fmt: skip
-    w_error, w_effort, w_termination = weights[W_ERROR], weights[W_EFFORT], weights[W_TERMINATION]
     if m == 0:  # the command was refused (non-finite or absurd): the period did not run, the state is that of period k
         for c in range(4):
             o[O_VOLTAGE + c] = 0.0
         o[O_SAT] = 0.0
         theta = o[O_ERROR] / DEG_PER_RAD
-        o[O_REWARD] = -w_error * theta * theta - w_termination * (n - k)
+        o[O_REWARD] = reward(weights, theta, 0.0, n - k)
         counters[i, DONE] = 1
         return TERMINATED
     k1 = k + 1
@@ -316,11 +262,8 @@ def env_period(
         qvel = carray(_as_pointer(ptr[P_QVEL]), (sizes[Z_NV],), np.float64)
         if not check_state(qpos, qvel, rp[R_OMEGA_MAX_SQ], rp[R_NORM_TOL], fault):
             code = TERMINATED
-    theta = observe(i, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dropout, counters, out)
-    reward = -w_error * theta * theta - w_effort * effort
-    if code == TERMINATED:
-        reward -= w_termination * (n - k1)
-    o[O_REWARD] = reward
+    theta = observe(i, k1, k1 - base, pointers, sizes, run_params, run_states, q_des, q_rate, noise, dropout, out)
+    o[O_REWARD] = reward(weights, theta, effort, n - k1 if code == TERMINATED else 0)
     if code != RUNNING:
         counters[i, DONE] = 1
     elif k1 - base == q_des.shape[1] - 1:
@@ -363,4 +306,5 @@ def env_periods(active, fw, iw, pointers, actions, codes):
 def observe_one(i, fw, iw, pointers):
     """:func:`observe` of environment i (after its reset)."""
     ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
-    observe(i, pointers, sizes, rp, rs, q_des, q_rate, noise, dropout, counters, out)
+    k = counters[i, K]
+    observe(i, k, k - counters[i, BASE], pointers, sizes, rp, rs, q_des, q_rate, noise, dropout, out)
