@@ -244,6 +244,55 @@ def test_configuration_overrides_as_the_command_line_and_checked_like_a_file():
         HoverEnv(duration=0.0011)
 
 
+def test_both_envs_are_built_by_one_setup(monkeypatch):
+    """HoverEnv and HoverVectorEnv take their shared keywords (same names, same defaults) to one
+    place, EnvSetup.build: the same keywords give the same configuration, weights, plant and spaces."""
+    import inspect
+
+    from hover_twin.env.setup import EnvSetup
+
+    built = inspect.signature(EnvSetup.build).parameters
+    for cls, own in ((HoverEnv, ()), (HoverVectorEnv, ("nthread",))):
+        for name, p in inspect.signature(cls.__init__).parameters.items():
+            if name != "self" and name not in own:
+                assert name in built and built[name].default == p.default, (cls.__name__, name)
+    calls = []
+    real = EnvSetup.build.__func__
+
+    def build(cls, *args, **kwargs):
+        calls.append(kwargs.get("num_envs", 1))
+        return real(cls, *args, **kwargs)
+
+    monkeypatch.setattr(EnvSetup, "build", classmethod(build))
+    keywords = dict(
+        scenario="roll", duration=0.5, initial_euler_deg=(1, 2, 3), overrides={"faults": {"sensor_delay_periods": 2}},
+        action="virtual", env={"effort_weight": 0.01},
+    )  # fmt: skip
+    one, many = HoverEnv(**keywords), HoverVectorEnv(3, **keywords)
+    assert calls == [1, 3]
+    assert one.config == many.config and one.env_params == many.env_params and one.plant is many.plant
+    assert one.config.scenario.name == "roll" and one.config.faults.sensor_delay_periods == 2 and one.env_params.effort_weight == 0.01
+    assert one.env_setup.config == one.config and many.env_setup.lanes is many.lanes and many.lanes.num == 3
+    assert (one.output, one.action_kind) == (many.output, many.action_kind)
+    assert one.action_space == many.single_action_space and one.observation_space == many.single_observation_space
+
+
+def test_the_constructors_refuse_bad_keywords_in_their_own_words(tmp_path):
+    with pytest.raises(ValueError, match=r"^action: expected one of voltage, virtual, got 'torque'$"):
+        HoverEnv(action="torque")
+    with pytest.raises(ValueError, match=r"^action: expected one of voltage, virtual, got 'torque'$"):
+        HoverVectorEnv(2, action="torque")
+    with pytest.raises(ValueError, match=r"^render_mode: this environment does not render \(record to Rerun with rrd=PATH\), got 'human'$"):
+        HoverEnv(render_mode="human")
+    with pytest.raises(ValueError, match=r"^render_mode: this environment does not render, got 'human'$"):
+        HoverVectorEnv(2, render_mode="human")
+    for bad in (0, True, 1.5):
+        with pytest.raises(ValueError, match=rf"^num_envs: expected a whole number >= 1, got {bad!r}$"):
+            HoverVectorEnv(bad)
+    with pytest.raises(ValueError, match=r"^record_env: expected an environment index 0..1, got 2$"):
+        HoverVectorEnv(2, rrd=tmp_path / "x.rrd", record_env=2)
+
+
 def test_reset_options_set_the_initial_attitude():
     env = HoverEnv(SHORT)
     _, info = env.reset(seed=0, options={"initial_euler_deg": (0.0, 0.0, 0.0)})

@@ -12,12 +12,11 @@ from gymnasium import spaces
 
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..params import AXES, RunConfig
-from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
 from . import observation, step
-from .lanes import SEED_BOUND, Lanes, episode_config
-from .recorder import EpisodeRecorder
-from .settings import ACTIONS, EnvParams, resolve
+from .lanes import SEED_BOUND, episode_config
+from .settings import EnvParams
+from .setup import EnvSetup
 
 O_OBS, N_OBS = observation.O_OBS, observation.N_OBS
 O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD = (
@@ -29,18 +28,6 @@ RUNNING, TERMINATED, TRUNCATED, REFILL, BAD_ACTION, ENDED = (
 )  # fmt: skip
 COMPLETED = ExitStatus.COMPLETED
 F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled step is kept compiled for
-
-
-def scenario_overrides(scenario, duration, initial_euler_deg, overrides) -> dict[str, dict[str, Any]]:
-    """The command line's --scenario, --duration, --initial-euler as per-table overrides, on top of ``overrides``."""
-    out = {table: dict(fields) for table, fields in (overrides or {}).items()}
-    if scenario is not None:
-        out.setdefault("scenario", {})["name"] = scenario
-    if duration is not None:
-        out.setdefault("scenario", {})["duration"] = float(duration)
-    if initial_euler_deg is not None:
-        out.setdefault("scenario", {})["initial_euler_deg"] = tuple(float(v) for v in initial_euler_deg)
-    return out
 
 
 def spaces_of(config: RunConfig, output: int) -> tuple[spaces.Box, spaces.Box]:
@@ -115,26 +102,20 @@ class HoverEnv(gym.Env):
         model: str | Path | None = None,
         render_mode: str | None = None,
     ):
-        if action not in ACTIONS:
-            raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode: this environment does not render (record to Rerun with rrd=PATH), got {render_mode!r}"
-            )
+        setup = self.env_setup = EnvSetup.build(
+            config, scenario=scenario, duration=duration, initial_euler_deg=initial_euler_deg, overrides=overrides,
+            action=action, env=env, rrd=rrd, model=model, render_mode=render_mode,
+            render_hint=" (record to Rerun with rrd=PATH)",
+        )  # fmt: skip
         self.render_mode = None
-        self.config, self.env_params = resolve(config, scenario_overrides(scenario, duration, initial_euler_deg, overrides), env)
-        self.action_kind = action
-        self.output = OUTPUT_VOLTAGE if action == "voltage" else OUTPUT_VIRTUAL
-        self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
-        self.rrd = Path(rrd) if rrd is not None else None
-        self.lanes = Lanes(self.config, 1, self.output, self.plant, self.env_params, keep_rows=self.rrd is not None)
+        self.config, self.env_params, self.action_kind, self.output = setup.config, setup.env_params, setup.action, setup.output
+        self.plant, self.rrd, self.lanes, self.recorder = setup.plant, setup.rrd, setup.lanes, setup.recorder
         self.action_space, self.observation_space = spaces_of(self.config, self.output)
         self.episode_config: RunConfig | None = None  # the run of the current episode (its seed in sensor.seed)
         self.episodes = 0
         self._out = self.lanes.out[0]
         self._step = step.step_one
         self._args = (0, *self.lanes.args)
-        self.recorder = EpisodeRecorder(self.lanes, 0, self.rrd, self.plant) if self.rrd is not None else None
 
     # -- the episode ---------------------------------------------------------------------------
 

@@ -11,16 +11,15 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
-from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
 from . import observation, step
-from .lanes import SEED_BOUND, Lanes, episode_config
+from .lanes import SEED_BOUND, episode_config
 from .recorder import EpisodeRecorder
-from .settings import ACTIONS, EnvParams, resolve
-from .single import F32, F64, scenario_overrides, spaces_of
+from .settings import EnvParams
+from .setup import EnvSetup
+from .single import F32, F64, spaces_of
 
 COMPLETED = ExitStatus.COMPLETED
 
@@ -76,24 +75,14 @@ class HoverVectorEnv(VectorEnv):
         nthread: int = 0,
         render_mode: str | None = None,
     ):
-        if action not in ACTIONS:
-            raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode: this environment does not render, got {render_mode!r}")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs!r}")
+        setup = self.env_setup = EnvSetup.build(
+            config, num_envs=num_envs, scenario=scenario, duration=duration, initial_euler_deg=initial_euler_deg,
+            overrides=overrides, action=action, env=env, rrd=rrd, record_env=record_env, model=model, render_mode=render_mode,
+        )  # fmt: skip
         self.render_mode = None
-        self.config, self.env_params = resolve(config, scenario_overrides(scenario, duration, initial_euler_deg, overrides), env)
-        self.num_envs = num_envs
-        self.action_kind = action
-        self.output = OUTPUT_VOLTAGE if action == "voltage" else OUTPUT_VIRTUAL
-        self.width = 4 if self.output == OUTPUT_VOLTAGE else 3
-        self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
-        self.nthread = nthread
-        if isinstance(record_env, bool) or not isinstance(record_env, int) or not 0 <= record_env < num_envs:
-            raise ValueError(f"record_env: expected an environment index 0..{num_envs - 1}, got {record_env!r}")
-        self.lanes = Lanes(self.config, num_envs, self.output, self.plant, self.env_params, keep_rows=rrd is not None)
-        self.recorder = EpisodeRecorder(self.lanes, record_env, rrd, self.plant) if rrd is not None else None
+        self.config, self.env_params, self.action_kind, self.output = setup.config, setup.env_params, setup.action, setup.output
+        self.plant, self.rrd, self.lanes, self.recorder = setup.plant, setup.rrd, setup.lanes, setup.recorder
+        self.num_envs, self.width, self.nthread = num_envs, setup.width, nthread
         self.single_action_space, self.single_observation_space = spaces_of(self.config, self.output)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
