@@ -145,9 +145,9 @@ class ScaleSweep:
 
 
 def _family(config: RunConfig, ics: str, angles: Sequence[float], scenarios: Sequence[str]):
-    from .sweep import SweepSettings, plan
+    from .sweep import SweepRequest, SweepSettings, plan
 
-    return [s.config for s in plan(config, SweepSettings(), ics=ics, angles=angles, scenarios=scenarios)]
+    return [s.config for s in plan(SweepRequest(config, SweepSettings(), ics=ics, angles=angles, scenarios=scenarios))]
 
 
 def scale_sweep(

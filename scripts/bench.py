@@ -113,10 +113,10 @@ def measure_single(repeats: int) -> dict:
 
 def measure_sweep(repeats: int) -> dict:
     """The paper grid (125 x pitch, roll x 20 s) through the sweep's runner on every core."""
-    from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepSettings, execute, plan
+    from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepRequest, SweepSettings, execute, plan
 
     cores = os.cpu_count() or 1
-    specs = plan(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS)
+    specs = plan(SweepRequest(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS))
     steps = sum(s.config.n_periods * s.config.rates.substeps for s in specs)
     execute(specs[:4], workers=cores)  # compile or load the batched loop
     walls, parallel, parallel_off, bares = [], [], [], []

@@ -40,10 +40,10 @@ def measure_dask_over_local(repeats: int = 3, workers: int = 2) -> dict:
     from distributed import LocalCluster
 
     from hover_twin.params import RunConfig
-    from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepSettings, execute, plan
+    from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepRequest, SweepSettings, execute, plan
     from hover_twin.sweep.dask_runner import connect
 
-    specs = plan(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS)
+    specs = plan(SweepRequest(RunConfig(), SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS))
     execute(specs[:4], workers=workers)  # compile or load the batched loop here
     local_walls, dask_walls = [], []
     same = True

@@ -35,7 +35,7 @@ from hover_twin.core.batch import run_batch  # noqa: E402
 from hover_twin.gains import analyse, scale_sweep  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
 from hover_twin.params import AXES, RunConfig, ScenarioParams  # noqa: E402
-from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepSettings, execute, plan  # noqa: E402
+from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepRequest, SweepSettings, execute, plan  # noqa: E402
 
 BAND_DEG = 2.0  # per-axis settling band
 CLAIM_S = 4.0  # "effective tracking of the desired commands within 4 seconds"
@@ -261,7 +261,7 @@ def main(argv=None) -> int:
     # -------- full grid
     grid_line = None
     if not args.no_grid:
-        specs = plan(base, SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS)
+        specs = plan(SweepRequest(base, SweepSettings(), ics="grid", angles=PAPER_ANGLES, scenarios=PAPER_SCENARIOS))
         grid = execute(specs, workers=0)
         n = len(grid)
         completed = sum(r["status"] == "completed" for r in grid)

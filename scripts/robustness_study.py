@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.gains import scale_sweep  # noqa: E402
 from hover_twin.params import ControllerParams, LqrParams, RunConfig  # noqa: E402
-from hover_twin.sweep import SweepSettings, execute, plan  # noqa: E402
+from hover_twin.sweep import SweepRequest, SweepSettings, execute, plan  # noqa: E402
 from hover_twin.sweep.vary import Axis  # noqa: E402
 
 CONTROLLERS = ("paper", "lqr")
@@ -69,7 +69,7 @@ def broken(row: dict) -> bool:
 def run_axis(base: RunConfig, key: str, values, seeds: int) -> dict:
     """Rows per (controller, value) over the scenarios and seeds: aggregated figures."""
     vary = [Axis(key, tuple(values)), Axis("sensor.seed", tuple(range(seeds)))]
-    specs = plan(base, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, controllers=CONTROLLERS, vary=vary)
+    specs = plan(SweepRequest(base, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, controllers=CONTROLLERS, vary=vary))
     rows = execute(specs)
     out: dict[tuple[str, object], dict] = {}
     for spec, row in zip(sorted(specs, key=lambda s: s.index), sorted(rows, key=lambda r: r["run"])):
@@ -102,7 +102,7 @@ def torque_break(base: RunConfig, controller: str, axis: int, seeds: int) -> tup
         t[axis] = torque
         config = dataclasses.replace(base, controller=ControllerParams(controller))
         vary = [Axis("disturbance.torque_body", (tuple(t),)), Axis("sensor.seed", tuple(range(seeds)))]
-        rows = execute(plan(config, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, vary=vary))
+        rows = execute(plan(SweepRequest(config, SweepSettings(), ics="diagonal", angles=(0.0,), scenarios=SCENARIOS, vary=vary)))
         return any(broken(r) for r in rows)
 
     if fails(0.0):

@@ -18,7 +18,7 @@ import pytest
 import distributed  # in the test extra: a missing one is a failure, not 8 silent skips
 
 from hover_twin.config import build_config
-from hover_twin.sweep import Progress, SweepSettings, execute, part_path, plan, read_rows, run_sweep
+from hover_twin.sweep import Progress, SweepRequest, SweepSettings, execute, part_path, plan, read_rows, run_sweep
 from hover_twin.sweep.dask_runner import ClusterRefused, VersionRefused, connect
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -75,7 +75,7 @@ def wait_for(path: Path, proc: subprocess.Popen, limit: float = 60.0) -> None:
 
 
 def test_rows_equal_the_local_sweep_bit_for_bit(cluster, client, tmp_path):
-    specs = plan(short(1.0), SweepSettings(samples=2, thrust_coef=0.2, inertia=0.1), angles=(5, 15, 25))
+    specs = plan(SweepRequest(short(1.0), SweepSettings(samples=2, thrust_coef=0.2, inertia=0.1), angles=(5, 15, 25)))
     local = execute(specs, workers=1)
     with connect(cluster.scheduler_address) as sweep:
         assert len(sweep.check_workers()) == 2
@@ -122,7 +122,7 @@ def kill_a_worker_as_a_unit_starts(client, killed: list, after: int = 0) -> thre
 
 
 def test_a_killed_worker_loses_no_row_and_duplicates_none(cluster, client):
-    specs = plan(short(10.0), SweepSettings(samples=2, thrust_coef=0.1), angles=(5, 10, 15, 20, 25))  # 20 runs, ~0.4 s a unit
+    specs = plan(SweepRequest(short(10.0), SweepSettings(samples=2, thrust_coef=0.1), angles=(5, 10, 15, 20, 25)))  # 20 runs, ~0.4 s a unit
     local = execute(specs, workers=1)
     killed: list[tuple[str, str]] = []
     rows_seen: list[int] = []
@@ -188,7 +188,7 @@ def test_a_worker_with_other_versions_is_refused_naming_both(cluster, client):
             connect(cluster.scheduler_address)
         # a worker that changes (or joins) after the check refuses its first unit
         client.run(set_versions, *real, workers=[other])
-        specs = plan(short(1.0), SweepSettings(), angles=(5, 10, 15, 20))
+        specs = plan(SweepRequest(short(1.0), SweepSettings(), angles=(5, 10, 15, 20)))
         with connect(cluster.scheduler_address) as sweep:
             client.run(set_versions, "0.0.2", real[1], workers=[other])
             with pytest.raises(VersionRefused, match="mujoco 0.0.2"):

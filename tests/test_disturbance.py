@@ -193,11 +193,11 @@ def test_bad_values_are_refused_with_their_key():
 
 def test_vary_rows_equal_single_runs():
     from hover_twin.metrics import compute
-    from hover_twin.sweep import SweepSettings, execute, parse_vary, plan
+    from hover_twin.sweep import SweepRequest, SweepSettings, execute, parse_vary, plan
 
     base = _config(2.0)
     vary = (parse_vary("faults.sensor_delay_periods=0,3"), parse_vary("disturbance.torque_body=[[0,0,0],[0.02,0,0.01]]"))
-    specs = plan(base, SweepSettings(), angles=(5.0,), scenarios=("pitch",), controllers=("paper", "lqr"), vary=vary)
+    specs = plan(SweepRequest(base, SweepSettings(), angles=(5.0,), scenarios=("pitch",), controllers=("paper", "lqr"), vary=vary))
     assert len(specs) == 8
     rows = sorted(execute(specs, workers=1, vary=vary), key=lambda r: r["run"])
     for spec, row in zip(specs, rows):

@@ -69,14 +69,14 @@ def test_the_paper_family_is_written_once():
 
     from hover_twin import gains, params
     from hover_twin.cli import build_parser
-    from hover_twin.sweep import parse_angles, plan
+    from hover_twin.sweep import SweepRequest, parse_angles
 
     for path in sorted(PACKAGE.rglob("*.py")):
         if path != PACKAGE / "params.py":
             assert "(5.0, 10.0, 15.0, 20.0, 25.0)" not in path.read_text(), path
     args = build_parser().parse_args(["sweep"])
     assert parse_angles(args.angles) == params.PAPER_ANGLES
-    for function in (gains.scale_sweep, plan):
+    for function in (gains.scale_sweep, SweepRequest):
         defaults = inspect.signature(function).parameters
         assert defaults["angles"].default is params.PAPER_ANGLES and defaults["scenarios"].default is params.PAPER_SCENARIOS
     assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3

@@ -18,6 +18,7 @@ from hover_twin.params import RunConfig
 from hover_twin.simulate import simulate
 from hover_twin import sweep as sw
 from hover_twin.sweep import (
+    SweepRequest,
     SweepSettings,
     execute,
     parse_angles,
@@ -55,8 +56,8 @@ def test_angles_and_initial_conditions():
     for bad in ("5:25", "5:25:0", "25:5:5", "a:b:c", "nan,1"):
         with pytest.raises(ConfigError, match="--angles"):
             parse_angles(bad)
-    assert len(plan(short(), SweepSettings(), ics="diagonal")) == 10
-    specs = plan(short(), SweepSettings(), ics="grid", scenarios=("pitch",))
+    assert len(plan(SweepRequest(short(), SweepSettings(), ics="diagonal"))) == 10
+    specs = plan(SweepRequest(short(), SweepSettings(), ics="grid", scenarios=("pitch",)))
     assert len(specs) == 125
     assert {s.initial_deg for s in specs} == {(r, p, y) for r in sw.PAPER_ANGLES for p in sw.PAPER_ANGLES for y in sw.PAPER_ANGLES}
     assert [s.index for s in specs] == list(range(125))
@@ -87,8 +88,8 @@ def test_sweep_table_is_validated():
 def test_sampling_is_seeded_reproducible_and_independent_per_key():
     base = short()
     settings = SweepSettings(samples=3, seed=11, thrust_coef=0.2, voltage_const=0.1, rotor_inertia=0.5)
-    a = plan(base, settings, ics="diagonal", angles=(5, 10))
-    b = plan(base, settings, ics="diagonal", angles=(5, 10))
+    a = plan(SweepRequest(base, settings, ics="diagonal", angles=(5, 10)))
+    b = plan(SweepRequest(base, settings, ics="diagonal", angles=(5, 10)))
     assert [s.config for s in a] == [s.config for s in b]
     plants = [s.config.plant for s in a]
     assert len({p for p in plants}) == 6  # 2 ICs x 3 samples, shared by the two scenarios
@@ -101,25 +102,25 @@ def test_sampling_is_seeded_reproducible_and_independent_per_key():
     seeds = {s.config.sensor.seed for s in a}
     assert len(seeds) == 6
     # another spread does not change the draws of the others
-    c = plan(base, dataclasses.replace(settings, drag_coef=0.3), ics="diagonal", angles=(5, 10))
+    c = plan(SweepRequest(base, dataclasses.replace(settings, drag_coef=0.3), ics="diagonal", angles=(5, 10)))
     assert [s.config.plant.thrust_coef for s in c] == [s.config.plant.thrust_coef for s in a]
     assert [s.config.sensor.seed for s in c] == [s.config.sensor.seed for s in a]
     # another root seed changes them
-    d = plan(base, dataclasses.replace(settings, seed=12), ics="diagonal", angles=(5, 10))
+    d = plan(SweepRequest(base, dataclasses.replace(settings, seed=12), ics="diagonal", angles=(5, 10)))
     assert [s.config.plant for s in d] != [s.config.plant for s in a]
     # without noise_seeds every sample keeps the config's seed
-    e = plan(base, dataclasses.replace(settings, noise_seeds=False), ics="diagonal", angles=(5,))
+    e = plan(SweepRequest(base, dataclasses.replace(settings, noise_seeds=False), ics="diagonal", angles=(5,)))
     assert {s.config.sensor.seed for s in e} == {base.sensor.seed}
 
 
 def test_one_sample_is_the_config_itself():
     base = short()
-    for s in plan(base, SweepSettings(), ics="diagonal"):
+    for s in plan(SweepRequest(base, SweepSettings(), ics="diagonal")):
         assert s.config.plant == base.plant and s.config.sensor == base.sensor
 
 
 def test_sampled_lambda_follows_the_plant():
-    specs = plan(short(), SweepSettings(samples=2, thrust_coef=0.3, drag_coef=0.3), angles=(5,), scenarios=("pitch",))
+    specs = plan(SweepRequest(short(), SweepSettings(samples=2, thrust_coef=0.3, drag_coef=0.3), angles=(5,), scenarios=("pitch",)))
     rows = execute(specs, workers=1)
     for s, r in zip(specs, sorted(rows, key=lambda r: r["run"])):
         assert (r["lambda_1"], r["lambda_2"], r["lambda_3"]) == pytest.approx(s.config.input_gain_mismatch, rel=1e-15)
@@ -131,7 +132,7 @@ def test_sampled_lambda_follows_the_plant():
 
 def test_rows_equal_the_single_runs_metrics():
     base = short(6.0)
-    specs = plan(base, SweepSettings(), ics="diagonal", angles=(5, 25))
+    specs = plan(SweepRequest(base, SweepSettings(), ics="diagonal", angles=(5, 25)))
     rows = sorted(execute(specs, workers=1), key=lambda r: r["run"])
     for spec, row in zip(specs, rows):
         m = compute(simulate(spec.config))
@@ -143,7 +144,7 @@ def test_rows_equal_the_single_runs_metrics():
 
 
 def test_rows_do_not_depend_on_workers_or_batch_size():
-    specs = plan(short(1.5), SweepSettings(samples=2, thrust_coef=0.2, inertia=0.1), ics="diagonal", angles=(5, 15, 25))
+    specs = plan(SweepRequest(short(1.5), SweepSettings(samples=2, thrust_coef=0.2, inertia=0.1), ics="diagonal", angles=(5, 15, 25)))
     one = sorted(execute(specs, workers=1), key=lambda r: r["run"])
     two = sorted(execute(specs, workers=2, max_batch=5), key=lambda r: r["run"])
     assert same_rows(one, two)
@@ -205,20 +206,47 @@ def test_resume_refuses_another_plan_and_a_stale_part(tmp_path):
     (tmp_path / "junk.csv").write_text("a,b\n1,2\n")
     with pytest.raises(OutputError, match="not a sweep output"):
         read_rows(tmp_path / "junk.csv")
-    assert plan_hash(base, SweepSettings(), "diagonal", (5,), ("pitch",)) != plan_hash(base, SweepSettings(seed=1), "diagonal", (5,), ("pitch",))
+    one, seed_1 = SweepRequest(base, SweepSettings(), "diagonal", (5,), ("pitch",)), SweepRequest(base, SweepSettings(seed=1), "diagonal", (5,), ("pitch",))
+    assert plan_hash(one) != plan_hash(seed_1)
 
 
 def test_the_plan_hash_of_an_unchanged_plan_is_pinned():
     """--resume ties a table to its plan by this hash: the same plan must keep its value across versions."""
     from hover_twin.sweep import parse_vary
 
-    assert plan(RunConfig(), SweepSettings())[0].plan_hash == "677cd47cd8abdcab"
-    assert plan_hash(RunConfig(), SweepSettings(), "diagonal", parse_angles("5:25:5"), ("pitch", "roll")) == "677cd47cd8abdcab"
+    assert plan(SweepRequest(RunConfig(), SweepSettings()))[0].plan_hash == "677cd47cd8abdcab"
+    assert plan_hash(SweepRequest(RunConfig(), SweepSettings(), "diagonal", parse_angles("5:25:5"), ("pitch", "roll"))) == "677cd47cd8abdcab"
     vary = (parse_vary("faults.sensor_delay_periods=0,2"),)
     settings = SweepSettings(samples=2, thrust_coef=0.1)
-    specs = plan(short(), settings, ics="grid", angles=(5.0, 10.0), scenarios=("roll",), controllers=("paper", "lqr"), vary=vary)
+    specs = plan(SweepRequest(short(), settings, ics="grid", angles=(5.0, 10.0), scenarios=("roll",), controllers=("paper", "lqr"), vary=vary))
     assert {s.plan_hash for s in specs} == {"03b19f7dfc2a0f1b"}
-    assert plan_hash(short(), settings, "grid", (5.0, 10.0), ("roll",), ("paper", "lqr"), vary) == "03b19f7dfc2a0f1b"
+    assert plan_hash(SweepRequest(short(), settings, "grid", (5.0, 10.0), ("roll",), ("paper", "lqr"), vary)) == "03b19f7dfc2a0f1b"
+
+
+def test_run_sweep_plan_and_plan_hash_take_one_request(tmp_path, monkeypatch):
+    """plan and plan_hash take a SweepRequest; run_sweep takes one, or its fields as before (the
+    same plan, hash and rows); hover-twin sweep hands run_sweep one request."""
+    import inspect
+
+    assert list(inspect.signature(plan).parameters) == ["request"] == list(inspect.signature(plan_hash).parameters)
+    base = short(0.5)
+    request = SweepRequest(base, SweepSettings(), angles=(5, 10), scenarios=["pitch"], controllers=["paper", "lqr"])
+    assert request.scenarios == ("pitch",) and request.controllers == ("paper", "lqr") and request.angles == (5, 10)
+    assert SweepRequest(base, SweepSettings(), controllers=()).controller_names == (base.controller.name,)
+    by_request = run_sweep(request, out=tmp_path / "a.csv", workers=1)
+    by_keywords = run_sweep(base, SweepSettings(), angles=(5, 10), scenarios=("pitch",), controllers=("paper", "lqr"), out=tmp_path / "b.csv", workers=1)
+    assert same_rows(by_request.rows, by_keywords.rows) and by_request.planned == 4
+    assert {r["plan_hash"] for r in by_request.rows} == {plan_hash(request)}
+    with pytest.raises(TypeError, match="angles"):
+        run_sweep(request, angles=(5,))
+    with pytest.raises(TypeError, match="settings"):
+        run_sweep(request, SweepSettings())
+    seen = []
+    monkeypatch.setattr(sw, "run_sweep", lambda request, **kw: seen.append(request) or by_request)
+    from hover_twin.cli import main
+
+    assert main(["sweep", "--duration", "0.5", "--angles", "5,10", "--scenario", "pitch", "--controller", "paper", "lqr"]) == 0
+    assert len(seen) == 1 and plan_hash(seen[0]) == plan_hash(request)
 
 
 def test_interrupt_keeps_the_finished_batches(tmp_path, monkeypatch):
@@ -310,7 +338,7 @@ HEADROOM, FLOOR = 1.05, 0.8
 
 @pytest.fixture(scope="module")
 def family_rows():
-    rows = execute(plan(RunConfig(), SweepSettings(), ics="diagonal"), workers=0)
+    rows = execute(plan(SweepRequest(RunConfig(), SweepSettings(), ics="diagonal")), workers=0)
     return {(r["scenario"], int(r["roll0_deg"])): r for r in rows}
 
 
@@ -347,7 +375,7 @@ def test_family_tracking_bounds(family_rows, key):
 def test_family_bounds_catch_a_changed_loop(change):
     # the band can fail: each of these changes takes at least half of the family out of it
     # (switching the 10 % noise off does not: it leaves every run inside)
-    rows = execute(plan(build_config(change), SweepSettings(), ics="diagonal"), workers=0)
+    rows = execute(plan(SweepRequest(build_config(change), SweepSettings(), ics="diagonal")), workers=0)
     outside = [r for r in rows if family_violations(r, (r["scenario"], int(r["roll0_deg"])))]
     assert len(outside) >= 5, [(r["scenario"], r["roll0_deg"]) for r in rows if r not in outside]
 
@@ -358,7 +386,7 @@ GRID_WORST = {"max_error_deg": 13.338, "rms_error_deg": 3.765, "tail_max_error_d
 
 @pytest.mark.slow
 def test_full_grid_worst_case():
-    rows = execute(plan(RunConfig(), SweepSettings(), ics="grid"), workers=0)
+    rows = execute(plan(SweepRequest(RunConfig(), SweepSettings(), ics="grid")), workers=0)
     assert len(rows) == 250 and all(r["status"] == "completed" for r in rows)
     for name, measured in GRID_WORST.items():
         worst = max(r[name] for r in rows)

@@ -56,7 +56,7 @@ def load_config_and_doc(args) -> tuple[Any, dict]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..sweep import parse_vary, part_path, parse_angles, run_sweep, summarize, sweep_settings
+    from ..sweep import SweepRequest, parse_vary, part_path, parse_angles, run_sweep, summarize, sweep_settings
 
     config, doc = load_config_and_doc(args)
     settings = sweep_settings(doc, {"samples": args.samples} if args.samples is not None else None)
@@ -67,6 +67,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         raise ConfigError("--vary: each key at most once")
     scenarios = tuple(dict.fromkeys(args.scenario)) if args.scenario else PAPER_SCENARIOS
+    controllers = tuple(dict.fromkeys(args.controller)) if args.controller else None
+    request = SweepRequest(config, settings, ics=args.ics, angles=angles, scenarios=scenarios, controllers=controllers, vary=vary)
     if args.resume and args.out is None:
         raise OutputError("--resume: needs --out PATH")
     if args.scheduler is not None:
@@ -76,13 +78,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with terminate_as_interrupt():
         try:
             outcome = run_sweep(
-                config,
-                settings,
-                ics=args.ics,
-                angles=angles,
-                scenarios=scenarios,
-                controllers=tuple(dict.fromkeys(args.controller)) if args.controller else None,
-                vary=vary,
+                request,
                 out=args.out,
                 resume=args.resume,
                 workers=args.workers,

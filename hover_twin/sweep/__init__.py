@@ -46,13 +46,12 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from ..params import RunConfig
 from ..plant import cached_plant
 from . import runner
 from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_batch
-from .plan import RunSpec, initial_conditions, plan, plan_hash, sample_plant
+from .plan import RunSpec, SweepRequest, initial_conditions, plan, plan_hash, sample_plant
 from ..files import OutputError, WriteFailed, check_writable
 from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
@@ -74,22 +73,22 @@ class SweepOutcome:
 
 
 def run_sweep(
-    base: RunConfig,
-    settings: SweepSettings,
+    request: SweepRequest | RunConfig,
+    settings: SweepSettings | None = None,
     *,
-    ics: str = "diagonal",
-    angles: Sequence[float] = PAPER_ANGLES,
-    scenarios: Sequence[str] = PAPER_SCENARIOS,
-    controllers: Sequence[str] | None = None,
-    vary: Sequence[Axis] = (),
     out: Path | str | None = None,
     resume: bool = False,
     workers: int = 0,
     max_batch: int = 128,
     progress: bool = False,
     scheduler: str | None = None,
+    **family,
 ) -> SweepOutcome:
     """Plan, resume, run and write a sweep.
+
+    What it runs: a :class:`SweepRequest`, or its fields: ``run_sweep(base, settings, ics=...,
+    angles=..., scenarios=..., controllers=..., vary=...)`` is ``run_sweep(SweepRequest(base,
+    settings, ics=..., ...))``.
 
     A KeyboardInterrupt (SIGINT, or SIGTERM turned into one by the caller) stops it: the outcome
     says ``interrupted`` and ``PATH.part`` holds every finished run. Writes hold signals until the
@@ -106,8 +105,14 @@ def run_sweep(
     """
     from ..signals import interrupts_deferred
 
-    vary = tuple(vary)
-    specs = plan(base, settings, ics=ics, angles=angles, scenarios=scenarios, controllers=controllers, vary=vary)
+    if isinstance(request, SweepRequest):
+        if settings is not None or family:
+            given = ["settings"] * (settings is not None) + sorted(family)
+            raise TypeError(f"run_sweep: a SweepRequest holds its settings and family; got {', '.join(given)} besides")
+    else:
+        request = SweepRequest(request, settings, **family)
+    vary = request.vary
+    specs = plan(request)
     hash_ = specs[0].plan_hash if specs else ""
     done: list[dict] = []
     target = check_writable(out, "--out") if out is not None else None

@@ -1,4 +1,5 @@
-"""Every run of a sweep, in output order, and the hash that ties an output file to its plan."""
+"""What a sweep runs (:class:`SweepRequest`), every run of it in output order (:func:`plan`), and the
+hash that ties an output file to its plan (:func:`plan_hash`)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,32 @@ from ..config import ConfigError, to_toml
 from ..params import ControllerParams, ParameterError, PlantParams, RunConfig, ScenarioParams
 from .vary import Axis, apply
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings
+
+
+@dataclass(frozen=True)
+class SweepRequest:
+    """A sweep's family of runs: the config, its ``[sweep]`` settings, the initial conditions
+    (``ics``: "diagonal" or "grid" over ``angles``, deg), the scenarios, the controllers (None: the
+    config's) and the ``--vary`` axes. :func:`plan` gives its runs, :func:`plan_hash` their hash."""
+
+    base: RunConfig
+    settings: SweepSettings
+    ics: str = "diagonal"
+    angles: Sequence[float] = PAPER_ANGLES
+    scenarios: Sequence[str] = PAPER_SCENARIOS
+    controllers: Sequence[str] | None = None
+    vary: Sequence[Axis] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "angles", tuple(self.angles))
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        object.__setattr__(self, "controllers", tuple(self.controllers) if self.controllers else None)
+        object.__setattr__(self, "vary", tuple(self.vary))
+
+    @property
+    def controller_names(self) -> tuple[str, ...]:
+        """The controllers every run is run with: those named, else the config's."""
+        return self.controllers or (self.base.controller.name,)
 
 
 @dataclass(frozen=True)
@@ -63,24 +90,14 @@ def sample_plant(nominal: PlantParams, settings: SweepSettings, rng: np.random.G
     )
 
 
-def plan(
-    base: RunConfig,
-    settings: SweepSettings,
-    *,
-    ics: str = "diagonal",
-    angles: Sequence[float] = PAPER_ANGLES,
-    scenarios: Sequence[str] = PAPER_SCENARIOS,
-    controllers: Sequence[str] | None = None,
-    vary: Sequence[Axis] = (),
-) -> list[RunSpec]:
+def plan(request: SweepRequest) -> list[RunSpec]:
     """Every run of the sweep, in output order: initial condition, then sample, then the product
-    of the ``vary`` axes, then scenario, then controller (``None``: the config's); each spec
-    carries the plan's hash."""
-    controllers = tuple(controllers) if controllers else (base.controller.name,)
-    vary = tuple(vary)
-    hash_ = plan_hash(base, settings, ics, angles, scenarios, controllers, vary)
+    of the ``vary`` axes, then scenario, then controller; each spec carries the plan's hash."""
+    base, settings, vary = request.base, request.settings, request.vary
+    scenarios, controllers = request.scenarios, request.controller_names
+    hash_ = plan_hash(request)
     combos = [tuple(zip((a.key for a in vary), values)) for values in itertools.product(*(a.values for a in vary))]
-    conditions = initial_conditions(ics, angles)
+    conditions = initial_conditions(request.ics, request.angles)
     n = settings.samples
     drawn = n > 1
     streams = np.random.SeedSequence(settings.seed).spawn(len(conditions)) if drawn else []
@@ -110,18 +127,12 @@ def plan(
     return specs
 
 
-def plan_hash(
-    base: RunConfig,
-    settings: SweepSettings,
-    ics: str,
-    angles: Sequence[float],
-    scenarios: Sequence[str],
-    controllers: Sequence[str] | None = None,
-    vary: Sequence[Axis] = (),
-) -> str:
-    controllers = tuple(controllers) if controllers else (base.controller.name,)
-    parts = [to_toml(base), repr(settings), ics, repr(tuple(float(a) for a in angles)), repr(tuple(scenarios)), repr(controllers)]
-    if vary:
-        parts.append(repr(tuple(vary)))
+def plan_hash(request: SweepRequest) -> str:
+    """16 hex digits of the request's every input (the rows of an output file carry it; --resume checks it)."""
+    r = request
+    angles = repr(tuple(float(a) for a in r.angles))
+    parts = [to_toml(r.base), repr(r.settings), r.ics, angles, repr(r.scenarios), repr(r.controller_names)]
+    if r.vary:
+        parts.append(repr(r.vary))
     text = "\n".join(parts)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
