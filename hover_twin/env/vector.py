@@ -11,16 +11,15 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
-from ..core import vector
 from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
-from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import ExitStatus
-from .lanes import SEED_BOUND, Lanes, episode_config
+from . import observation, step
+from .lanes import SEED_BOUND, episode_config
 from .recorder import EpisodeRecorder
-from .settings import ACTIONS, EnvParams, resolve
-from .single import F32, F64, scenario_overrides, spaces_of
+from .settings import EnvParams
+from .setup import EnvSetup
+from .single import F32, F64, spaces_of
 
 COMPLETED = ExitStatus.COMPLETED
 
@@ -76,24 +75,14 @@ class HoverVectorEnv(VectorEnv):
         nthread: int = 0,
         render_mode: str | None = None,
     ):
-        if action not in ACTIONS:
-            raise ValueError(f"action: expected one of {', '.join(ACTIONS)}, got {action!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode: this environment does not render, got {render_mode!r}")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs: expected a whole number >= 1, got {num_envs!r}")
+        setup = self.env_setup = EnvSetup.build(
+            config, num_envs=num_envs, scenario=scenario, duration=duration, initial_euler_deg=initial_euler_deg,
+            overrides=overrides, action=action, env=env, rrd=rrd, record_env=record_env, model=model, render_mode=render_mode,
+        )  # fmt: skip
         self.render_mode = None
-        self.config, self.env_params = resolve(config, scenario_overrides(scenario, duration, initial_euler_deg, overrides), env)
-        self.num_envs = num_envs
-        self.action_kind = action
-        self.output = OUTPUT_VOLTAGE if action == "voltage" else OUTPUT_VIRTUAL
-        self.width = 4 if self.output == OUTPUT_VOLTAGE else 3
-        self.plant = cached_plant(self.config.plant, self.config.rates, Path(model) if model is not None else DEFAULT_MODEL)
-        self.nthread = nthread
-        if isinstance(record_env, bool) or not isinstance(record_env, int) or not 0 <= record_env < num_envs:
-            raise ValueError(f"record_env: expected an environment index 0..{num_envs - 1}, got {record_env!r}")
-        self.lanes = Lanes(self.config, num_envs, self.output, self.plant, self.env_params, keep_rows=rrd is not None)
-        self.recorder = EpisodeRecorder(self.lanes, record_env, rrd, self.plant) if rrd is not None else None
+        self.config, self.env_params, self.action_kind, self.output = setup.config, setup.env_params, setup.action, setup.output
+        self.plant, self.rrd, self.lanes, self.recorder = setup.plant, setup.rrd, setup.lanes, setup.recorder
+        self.num_envs, self.width, self.nthread = num_envs, setup.width, nthread
         self.single_action_space, self.single_observation_space = spaces_of(self.config, self.output)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -149,7 +138,7 @@ class HoverVectorEnv(VectorEnv):
         infos = self._infos(out, np.ones(n, dtype=np.bool_), None)
         if self.recorder is not None:
             self.recorder.raise_error()
-        return np.ascontiguousarray(out[:, : vector.N_OBS]), infos
+        return np.ascontiguousarray(out[:, : observation.N_OBS]), infos
 
     # -- steps ---------------------------------------------------------------------------------
 
@@ -168,19 +157,19 @@ class HoverVectorEnv(VectorEnv):
             active = ~done
         else:
             active = self._all
-        codes.fill(vector.RUNNING)
+        codes.fill(step.RUNNING)
         with quiet_engine():  # shared with runs in other threads (env_periods runs without the GIL)
             if self.nthread:
                 self._threaded(active, actions)
             else:
-                vector.env_periods(active, *lanes.args, actions, codes)
+                step.env_periods(active, *lanes.args, actions, codes)
         terminated = np.zeros(self.num_envs, dtype=np.bool_)
         truncated = np.zeros(self.num_envs, dtype=np.bool_)
         messages = None
         if codes.any():  # something other than a plain step: refills, ends of episodes
             messages = self._outcomes(codes, terminated, truncated)
         out = lanes.out.copy()
-        rewards = out[:, vector.O_REWARD]
+        rewards = out[:, observation.O_REWARD]
         if self._any_done:
             rewards[done] = 0.0  # the reset step's (its out row holds no reward anyway)
         infos = self._infos(out, done if self._any_done else None, messages)
@@ -188,7 +177,7 @@ class HoverVectorEnv(VectorEnv):
         self._any_done = messages is not None
         if self.recorder is not None:
             self.recorder.raise_error()  # a recording that failed in this step, now that the lanes are complete
-        return np.ascontiguousarray(out[:, : vector.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
+        return np.ascontiguousarray(out[:, : observation.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
 
     def _threaded(self, active, actions) -> None:
         import numba
@@ -196,23 +185,23 @@ class HoverVectorEnv(VectorEnv):
         previous = numba.get_num_threads()
         numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:
-            vector.env_periods(active, *self.lanes.args, actions, self._codes)
+            step.env_periods(active, *self.lanes.args, actions, self._codes)
         finally:
             numba.set_num_threads(previous)
 
     def _outcomes(self, codes, terminated, truncated) -> dict[int, str] | None:
         """Refill the lanes that need it; mark the ended ones with the run's status. The messages of the ended ones."""
         lanes = self.lanes
-        if codes.min() < vector.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
+        if codes.min() < step.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
             raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
-        for i in np.flatnonzero(codes == vector.REFILL).tolist():
+        for i in np.flatnonzero(codes == step.REFILL).tolist():
             if self._recorder_of(i) is not None:
                 self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(i)
             if lanes.clock_fault(i) is not None:
-                lanes.counters[i, vector.DONE] = 1
-                codes[i] = vector.TERMINATED
-        ended = np.flatnonzero((codes == vector.TERMINATED) | (codes == vector.TRUNCATED)).tolist()
+                lanes.counters[i, step.DONE] = 1
+                codes[i] = step.TERMINATED
+        ended = np.flatnonzero((codes == step.TERMINATED) | (codes == step.TRUNCATED)).tolist()
         if not ended:
             return None
         messages = {}
@@ -220,7 +209,7 @@ class HoverVectorEnv(VectorEnv):
             status, message = lanes.status(i)
             self._status[i] = status
             messages[i] = message
-            if status is not COMPLETED or codes[i] == vector.TERMINATED:
+            if status is not COMPLETED or codes[i] == step.TERMINATED:
                 terminated[i] = True
             else:
                 truncated[i] = True
@@ -235,7 +224,7 @@ class HoverVectorEnv(VectorEnv):
     def _infos(self, out: np.ndarray, began: np.ndarray | None, messages: dict[int, str] | None) -> dict[str, Any]:
         """Views into this step's copy of the out rows; the masks of the keys every environment has are one
         read-only array."""
-        o = vector
+        o = observation
         every = self._every
         infos: dict[str, Any] = {
             "quat_wxyz": out[:, o.O_QUAT : o.O_QUAT + 4],
