@@ -117,3 +117,67 @@ print(sorted(m for m in sys.modules if m.startswith("gymnasium")))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120, check=True).stdout
     message = "hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'"
     assert out.splitlines() == [message, message, "['gymnasium']"]  # the blocked entry only
+
+
+# A function-level import is for what a plain run never loads (an optional extra, rerun, pyarrow, a
+# command's own machinery); these places import lazily for another reason, said here.
+LAZY_BY_DESIGN = {
+    "cli": "every subcommand's parser is built for any command: a subcommand imports its machinery when it runs",
+    "signals.py": "installed before the heavy imports",
+    "params.py": "the schema stays light (no numpy) for the command line and the public API",
+    "config.py": "as params.py",
+}
+LAZY_CYCLES = {
+    ("controllers/base.py", "hover_twin.controllers.dispatch"): "dispatch imports every controller module, each of which imports base",
+}
+LAZY_PLATFORM = {"fcntl"}  # Linux only; the code runs without it
+
+
+def _function_level_imports(path: Path):
+    """(line, absolute module) of every import inside a function of ``path``."""
+    package = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    if path.name == "__init__.py":
+        package = package.rsplit(".", 1)[0] + ".__init__"
+    for fn in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Import):
+                yield from ((node.lineno, a.name) for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level == 0:
+                    yield node.lineno, node.module
+                    continue
+                base = package.split(".")[: -node.level]
+                module = ".".join(base + ([node.module] if node.module else []))
+                for a in node.names:  # `from . import sub` imports the submodule
+                    sub = f"{module}.{a.name}"
+                    yield node.lineno, sub if (ROOT / Path(*sub.split("."))).with_suffix(".py").exists() else module
+
+
+def test_a_function_level_import_is_of_what_a_plain_run_never_loads():
+    """Imports sit at the top of a module, except for what a plain `hover-twin run` never loads
+    (there a lazy import keeps the run's start-up short) and the reasons listed above."""
+    code = "import sys; from hover_twin.cli import main; main(['run', '--duration', '1']); print('MODULES', *sorted(sys.modules))"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600, check=True).stdout
+    loaded = set(out.split("MODULES")[-1].split())
+    assert {"hover_twin.simulate", "numba", "mujoco"} <= loaded
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.split("/")[0] in LAZY_BY_DESIGN:
+            continue
+        for line, module in _function_level_imports(path):
+            if module in loaded and (rel, module) not in LAZY_CYCLES and module not in LAZY_PLATFORM:
+                found.append(f"{rel}:{line} imports {module} inside a function")
+    assert found == []
+
+
+def test_no_module_but_the_command_line_imports_the_command_line():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.relative_to(PACKAGE).parts[0] in ("cli", "__main__.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and "cli" in node.module.split(".") and node.level > 0:
+                raise AssertionError(f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}")

@@ -21,6 +21,8 @@ ImportError that says how to install it.
 
 from __future__ import annotations
 
+import importlib
+
 from .settings import EnvParams, env_params
 
 ENV_ID = "HoverTwin-v0"
@@ -45,7 +47,6 @@ def __getattr__(name: str):
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     if gymnasium is None:
         raise ImportError("hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'")
-    import importlib
 
     value = getattr(importlib.import_module(f"{__name__}.{GYM_CLASSES[name]}"), name)
     globals()[name] = value

@@ -67,6 +67,7 @@ from ..core.loop import (
 )
 from ..result import COL_SAT_MASK, COL_VOLTAGE
 from .observation import DEG_PER_RAD, N_OUT, N_WEIGHTS, O_ERROR, O_REWARD, O_SAT, O_VOLTAGE, observe, reward
+from ..core.binding import pointers
 
 # counters
 K, BASE, N, DONE, N_COUNTERS = 0, 1, 2, 3, 4
@@ -106,8 +107,6 @@ HEADER = H_OFFSETS + len(REGIONS)
 def env_pointers(plant, data) -> np.ndarray:
     """:func:`hover_twin.core.binding.pointers` of one environment's MjData, then the warning slot, the quiet handler
     and the timer slot."""
-    from ..core.binding import pointers
-
     warn_slot, time_slot = mujoco_c.engine_slots()
     extra = np.array([ctypes.addressof(warn_slot), mujoco_c._ignore_warning.address, ctypes.addressof(time_slot)], dtype=np.uintp)
     return np.concatenate([pointers(plant, data), extra])

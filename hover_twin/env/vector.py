@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -180,8 +181,6 @@ class HoverVectorEnv(VectorEnv):
         return np.ascontiguousarray(out[:, : observation.N_OBS]), np.ascontiguousarray(rewards), terminated, truncated, infos
 
     def _threaded(self, active, actions) -> None:
-        import numba
-
         previous = numba.get_num_threads()
         numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:

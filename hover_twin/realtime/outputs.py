@@ -37,6 +37,9 @@ from ..core.status import RunLog
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
+from ..files import WriteFailed
+from ..output import CsvSink
+from ..plant import cached_plant
 
 FINISH_TIMEOUT_S = 3.0  # the child's files must be out before the 4 s exit deadline after a signal
 
@@ -275,9 +278,6 @@ def child_main(reply_fd: int) -> int:
         pickle.dump(message, replies, protocol=pickle.HIGHEST_PROTOCOL)
         replies.flush()
 
-    from ..files import WriteFailed
-    from ..output import CsvSink
-    from ..plant import cached_plant
 
     _, config, names, csv, rrd, spawn, connect = pickle.load(commands)
     plant = cached_plant(config.plant, config.rates)

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import math
+import os
 import select
 import signal
 import socket
+import sys
 import threading
 import time
 
@@ -100,8 +103,6 @@ def no_collector():
     """Python's cyclic garbage collector off while the block runs (a full collection over the
     objects of numba, MuJoCo and Rerun takes milliseconds); what exists before is frozen out of
     later collections. Reference counting still frees everything the paced loop drops."""
-    import gc
-
     was_enabled = gc.isenabled()
     gc.collect()
     gc.freeze()
@@ -121,7 +122,6 @@ def realtime_priority(priority: int | None):
     if not priority:
         yield
         return
-    import os
 
     previous = os.sched_getscheduler(0), os.sched_getparam(0)
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -226,8 +226,6 @@ class Server:
     def run(self, feed, stop) -> tuple[ExitStatus, str]:
         """The paced periods until the end of the run, a fault, ``stop`` or a failed output; (status, message).
         ``feed``: an :class:`~hover_twin.realtime.outputs.OutputFeed` (or None) that gets each chunk's rows."""
-        import sys
-
         previous_switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         tighten_timer_slack()

@@ -57,6 +57,8 @@ from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converg
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
 from .vary import Axis, parse_vary
+from ..files import Writer
+from ..signals import interrupts_deferred
 
 
 @dataclass
@@ -103,8 +105,6 @@ def run_sweep(
     cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
     written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
     """
-    from ..signals import interrupts_deferred
-
     if isinstance(request, SweepRequest):
         if settings is not None or family:
             given = ["settings"] * (settings is not None) + sorted(family)
@@ -154,8 +154,6 @@ def run_sweep(
                 write_rows(rows, part_path(out), fmt, vary)
 
     if target is not None and target.streamed:
-        from ..files import Writer
-
         stream = Writer(target, binary=True)
         stream.write(csv_bytes([], vary, header=True))
 

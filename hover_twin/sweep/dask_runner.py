@@ -29,14 +29,25 @@ Faults:
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import functools
 import hashlib
+import logging
+import platform
 import threading
 import time
 import uuid
 from pathlib import Path
 from typing import Callable, NoReturn, Sequence
 
+import llvmlite.binding
+import mujoco
+import numba
+import numpy
+
+import hover_twin  # its __version__ read at each call
+
+from .. import plant
 from .plan import RunSpec
 from .runner import Progress, _units, run_unit
 
@@ -88,8 +99,6 @@ _ROW_FREE = ("cli", "recording", "env", "identify", "__pycache__")  # parts of t
 def source_digest() -> str:
     """A digest of the hover_twin source that makes the rows (and the MJCF model): two checkouts
     with the same version number but other code do not mix."""
-    from .. import plant
-
     root = Path(__file__).resolve().parent.parent
     files = sorted(
         p for p in root.rglob("*.py") if not set(p.relative_to(root).parts[:-1]) & set(_ROW_FREE) and p.name != "output.py"
@@ -105,10 +114,6 @@ def source_digest() -> str:
 @functools.lru_cache(maxsize=1)
 def cpu_model() -> str:
     """This machine's CPU as it matters to the rows: its model name and the target numba compiles for."""
-    import platform
-
-    import llvmlite.binding
-
     name = ""
     try:
         with open("/proc/cpuinfo") as f:
@@ -121,12 +126,6 @@ def cpu_model() -> str:
 
 def versions() -> dict[str, str]:
     """The versions of the packages that make the rows, and the CPU, in this process (read at each call)."""
-    import mujoco
-    import numba
-    import numpy
-
-    import hover_twin
-
     return {
         "hover_twin": f"{hover_twin.__version__} (source {source_digest()})",
         "mujoco": mujoco.__version__,
@@ -184,8 +183,6 @@ def run_unit_remote(specs: Sequence[RunSpec], vary: tuple, expected: dict) -> li
 def quiet_logs() -> None:
     """Silence distributed's own log lines in this process (reconnecting, closing, a worker's
     error): a command's one-line messages say what happened."""
-    import logging
-
     try:
         import distributed  # noqa: F401  (sets its loggers' levels on import)
     except ImportError:
@@ -378,8 +375,6 @@ def probe(address: str, timeout: float) -> dict:
     """The scheduler's identity, asked on a connection of our own, the whole exchange bounded by
     ``timeout`` (a Client's own start waits for a handshake without bound: a port that accepts and
     never answers would hang it)."""
-    import concurrent.futures
-
     from distributed.comm import connect as open_comm
 
     async def ask():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -134,8 +135,6 @@ def part_path(path: Path) -> Path:
 
 def csv_bytes(rows: list[dict], vary: tuple[Axis, ...] = (), header: bool = True) -> bytes:
     """Rows sorted by run as CSV text, the way :func:`write_rows` writes them."""
-    import io
-
     import pyarrow as pa
     import pyarrow.csv as pcsv
 

@@ -7,12 +7,15 @@ import os
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable, Sequence
 
 from ..config import ConfigError
 from ..params import RunConfig
 from .plan import RunSpec
 from .rows import result_row
+from ..controllers import make_controller
+from ..result import N_STATE_COLS
 
 
 BATCH_MEMORY_BYTES = 1 << 30  # per worker: the batched runner keeps every period of every run of a batch
@@ -20,9 +23,6 @@ BATCH_MEMORY_BYTES = 1 << 30  # per worker: the batched runner keeps every perio
 
 def runs_per_batch(config: RunConfig) -> int:
     """How many runs of ``config``'s duration fit in one batch's memory budget (ConfigError if none)."""
-    from ..controllers import make_controller
-    from ..result import N_STATE_COLS
-
     signals = len(make_controller(config).signal_names)
     per_run = config.n_periods * (N_STATE_COLS + signals + 8) * 8  # table, controller signals, inputs
     fit = BATCH_MEMORY_BYTES // per_run
@@ -116,8 +116,6 @@ def execute(
     The batches are simulated in a helper thread (the compiled batch releases the GIL), so that
     the rows of one batch (metrics from its arrays, in Python) are made while the next simulates.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     threads = workers or os.cpu_count() or 1
     rows: list[dict] = []
     report = (lambda n: progress.add(periods=n)) if progress is not None else None

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..config import ConfigError
+from ..config import ConfigError, check_table
 from ..params import PAPER_ANGLES, PAPER_SCENARIOS, ParameterError
 from .vary import inclusive_range
 
@@ -50,8 +50,6 @@ class SweepSettings:
 
 def sweep_settings(doc: dict | None, overrides: dict[str, Any] | None = None) -> SweepSettings:
     """The validated ``[sweep]`` table of a parsed TOML document; errors as :class:`ConfigError`."""
-    from ..config import check_table
-
     values = {**check_table("sweep", SweepSettings, (doc or {}).get("sweep", {})), **(overrides or {})}
     try:
         return SweepSettings(**values)
