@@ -14,7 +14,7 @@ import tomllib
 import typing
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 from .params import ParameterError, RateParams, RunConfig, ScenarioParams
 
@@ -152,8 +152,9 @@ def load_config(path: Path | None = None, overrides: dict[str, dict[str, Any]] |
     return build_config(read_toml(path) if path is not None else {}, overrides)
 
 
-def to_toml(config: RunConfig) -> str:
-    """The effective configuration as TOML text (round-trips through :func:`build_config`)."""
+def to_toml(config: RunConfig, tables: Iterable[str] | None = None) -> str:
+    """The effective configuration as TOML text (round-trips through :func:`build_config`); ``tables``:
+    only these (in the config's order)."""
 
     def fmt(value: Any) -> str:
         if isinstance(value, bool):
@@ -169,7 +170,8 @@ def to_toml(config: RunConfig) -> str:
         return str(value)
 
     lines = []
-    for name in TABLES:
+    chosen = TABLES if tables is None else set(tables)
+    for name in (t for t in TABLES if t in chosen):
         lines.append(f"[{name}]")
         part = getattr(config, name)
         for f in dataclasses.fields(part):

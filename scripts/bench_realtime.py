@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from hover_twin import controllers
+
 ROOT = Path(__file__).resolve().parent.parent
 TARGETS = {"late_fraction": 0.001, "lateness_p99_us": 500.0, "latency_p99_us": 1000.0}
 
@@ -99,7 +101,7 @@ def measure(duration_s: float, controller: str, rt_priority: int | None) -> dict
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0, help="wall seconds (default 60)")
-    parser.add_argument("--controller", choices=("paper", "lqr"), default="paper")
+    parser.add_argument("--controller", choices=controllers.NAMES, default=controllers.DEFAULT)
     parser.add_argument("--rt-priority", type=int, default=10, help="SCHED_FIFO priority of both sides (default 10)")
     parser.add_argument("--no-rt", action="store_true", help="normal scheduling on both sides")
     args = parser.parse_args(argv)

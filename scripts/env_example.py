@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 
 import hover_twin.env  # noqa: E402,F401  (registers HoverTwin-v0)
 from hover_twin.controllers import make_controller  # noqa: E402
+from hover_twin.controllers.base import OUTPUT_VIRTUAL  # noqa: E402
 from hover_twin.params import ControllerParams  # noqa: E402
 
 
@@ -31,7 +32,7 @@ def compiled_agent(config, name: str):
     """observation -> action of the compiled controller ``name`` (its own state, reset per episode)."""
     ctl = make_controller(dataclasses.replace(config, controller=ControllerParams(name)))
     ctl.reset()
-    width = 3 if name == "paper" else 4
+    width = 3 if ctl.output == OUTPUT_VIRTUAL else 4
     return lambda obs: np.array(ctl.step(obs[0:4], obs[4:8])[:width])
 
 

@@ -405,7 +405,7 @@ def check_reference_lines(scalars, config):
 
 
 def test_an_episode_records_through_the_runs_sink_like_the_run(tmp_path):
-    from hover_twin.recording import CONTROLLER, record_run
+    from hover_twin.recording import CONTROLLER_U, controller_entity, record_run
 
     # two chunks of rows and a part; events: a motor at V_max, a torque on and off, the exit status
     config = build_config(
@@ -432,17 +432,17 @@ def test_an_episode_records_through_the_runs_sink_like_the_run(tmp_path):
     assert _texts(tmp_path / "env.rrd") == _texts(tmp_path / "run.rrd") and len(_texts(tmp_path / "run.rrd")) == 4
     assert any(t.startswith("interrupted: the episode was left unfinished") for t in _texts(tmp_path / "env-2.rrd"))
     run, rec = _scalars(tmp_path / "run.rrd"), _scalars(tmp_path / "env.rrd")
-    shared = set(run) - {CONTROLLER[p] for p in ("p", "eta", "ef")}  # the env's controller has no filter states
+    shared = set(run) - {controller_entity(p) for p in ("p", "eta", "e_f")}  # the env's controller has no filter states
     assert shared == set(rec) and len(shared) >= 8
     check_reference_lines(rec, config)
     for entity in shared - {VOLTAGE_REF}:
         np.testing.assert_array_equal(rec[entity][0], run[entity][0], err_msg=entity)
         np.testing.assert_array_equal(rec[entity][1], run[entity][1], err_msg=entity)
-    assert len(rec[CONTROLLER["u"]][0]) == config.n_periods
+    assert len(rec[CONTROLLER_U][0]) == config.n_periods
 
 
 def test_the_vector_env_records_its_chosen_environment_like_the_run(tmp_path):
-    from hover_twin.recording import CONTROLLER, record_run
+    from hover_twin.recording import CONTROLLER_U, controller_entity, record_run
 
     config = build_config({"scenario": {"duration": 1.5}, "actuator": {"max_voltage": 12.0}})
     record_run(config, rrd=tmp_path / "run.rrd")
@@ -460,7 +460,7 @@ def test_the_vector_env_records_its_chosen_environment_like_the_run(tmp_path):
     assert _texts(tmp_path / "env.rrd") == _texts(tmp_path / "run.rrd")
     assert any(t.startswith("interrupted: the episode was left unfinished") for t in _texts(tmp_path / "env-1.rrd"))
     run, rec = _scalars(tmp_path / "run.rrd"), _scalars(tmp_path / "env.rrd")
-    shared = set(run) - {CONTROLLER[p] for p in ("p", "eta", "ef")}
+    shared = set(run) - {controller_entity(p) for p in ("p", "eta", "e_f")}
     assert shared == set(rec)
     check_reference_lines(rec, config)
     for entity in shared - {VOLTAGE_REF}:

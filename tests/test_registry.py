@@ -40,7 +40,7 @@ def test_the_registry_is_what_the_config_the_command_line_and_the_dispatch_accep
     assert controllers.NAMES == tuple(e.name for e in controllers.REGISTRY) and len(set(controllers.NAMES)) == len(controllers.NAMES)
     assert ControllerParams().name == controllers.DEFAULT
     with pytest.raises(ParameterError, match=r"controller.name: expected one of " + ", ".join(controllers.NAMES)):
-        ControllerParams("pid")
+        ControllerParams("no-such-controller")
     parser = build_parser()
     for command in ("run", "sweep", "drive", "compare", "identify"):
         sub = parser._subparsers._group_actions[0].choices[command]
@@ -99,15 +99,16 @@ def test_a_registered_controllers_recording_shows_its_own_parameters_signals_and
         np.testing.assert_array_equal(np.ravel(r.static_field(recording.META_PARAMETERS, key)), np.ravel(value), err_msg=key)
     groups = controllers.signal_groups(name)
     views = _view_names(tmp_path / f"{name}.rrd")
-    for key, title, names, unit in groups:
-        cols = [COL_CONTROLLER + result.controller_signals.index(n) for n in names]
-        np.testing.assert_array_equal(r.values(controller_entity(key), "Scalars:scalars", len(names)), result.raw[:, cols])
-        assert (f"{title} [{unit}]" if unit else title) in views
-    own = {key for key, *_ in groups}
+    for g in groups:
+        cols = [COL_CONTROLLER + result.controller_signals.index(n) for n in g.signals]
+        np.testing.assert_array_equal(r.values(controller_entity(g.key), "Scalars:scalars", len(g.signals)), result.raw[:, cols])
+        assert (f"{g.title} [{g.unit}]" if g.unit else g.title) in views
+        assert len(g.series_names) == len(g.signals)
+    own = {g.key for g in groups}
     for other in controllers.NAMES:
-        for key, title, *_ in controllers.signal_groups(other):
-            if key not in own:
-                assert controller_entity(key) not in r.entities(), (name, other, key)
+        for g in controllers.signal_groups(other):
+            if g.key not in own:
+                assert controller_entity(g.key) not in r.entities(), (name, other, g.key)
     bias = r.values(recording.VOLTAGE_REF, "Scalars:scalars", 2)[0]
     np.testing.assert_array_equal(bias, [controllers.bias_voltage(config), config.actuator.max_voltage])
 

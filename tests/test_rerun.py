@@ -40,10 +40,10 @@ SCALAR_ENTITIES = {  # entity: number of series per row
     recording.ERROR_EV: 3,
     recording.VOLTAGE: 4,
     recording.ROTOR_SPEED: 4,
-    recording.CONTROLLER["u"]: 3,
-    recording.CONTROLLER["p"]: 3,
-    recording.CONTROLLER["eta"]: 3,
-    recording.CONTROLLER["ef"]: 3,
+    recording.CONTROLLER_U: 3,
+    recording.controller_entity("p"): 3,
+    recording.controller_entity("eta"): 3,
+    recording.controller_entity("e_f"): 3,
 }
 POSE_ENTITIES = ["world/hover", recording.DESIRED] + [f"world/hover/rotor{i}" for i in range(1, 5)]
 PER_PERIOD_ENTITIES = list(SCALAR_ENTITIES) + POSE_ENTITIES + ["world/hover/thrust"]
@@ -177,9 +177,9 @@ def test_series_values_equal_the_result_arrays(default_recording, default_result
     np.testing.assert_array_equal(r.values(recording.VOLTAGE, "Scalars:scalars", 4), res.voltage_V)
     np.testing.assert_allclose(r.values(recording.ERROR_ANGLE, "Scalars:scalars", 1)[:, 0], res.error_angle_deg, rtol=0, atol=1e-12)
     np.testing.assert_allclose(r.values(recording.ERROR_EV, "Scalars:scalars", 3), res.e_v, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(r.values(recording.CONTROLLER["u"], "Scalars:scalars", 3), res.u)
-    for prefix in ("p", "eta", "ef"):
-        np.testing.assert_array_equal(r.values(recording.CONTROLLER[prefix], "Scalars:scalars", 3), res.controller_block(prefix))
+    np.testing.assert_array_equal(r.values(recording.CONTROLLER_U, "Scalars:scalars", 3), res.u)
+    for key, prefix in (("p", "p"), ("eta", "eta"), ("e_f", "ef")):
+        np.testing.assert_array_equal(r.values(recording.controller_entity(key), "Scalars:scalars", 3), res.controller_block(prefix))
     np.testing.assert_array_equal(r.values(recording.ROTOR_SPEED, "Scalars:scalars", 4), res.rotor_speed_rad_s)
 
 
@@ -625,11 +625,11 @@ def test_an_lqr_runs_recording_shows_the_lqrs_own_parameters_signals_and_bias(tm
     assert "alpha" not in text and "B_hat" not in text and "Lambda" not in text
     np.testing.assert_allclose(r.static_field(recording.META_PARAMETERS, "K"), twin_gain_matrix(lqr).ravel(), rtol=1e-12)
     assert r.static_field(recording.META_PARAMETERS, "V_bias") == 3.5
-    for key, _, names, _ in SIGNAL_GROUPS:
+    for key, _, names, *_ in SIGNAL_GROUPS:
         idx = [result.controller_signals.index(n) for n in names]
         np.testing.assert_array_equal(r.values(f"controller/{key}", "Scalars:scalars", 3), result.raw[:, [COL_CONTROLLER + i for i in idx]])
-    for prefix in ("p", "eta", "ef"):
-        assert recording.CONTROLLER[prefix] not in r.entities()
+    for key in ("p", "eta", "e_f"):
+        assert recording.controller_entity(key) not in r.entities()
     np.testing.assert_array_equal(r.values(recording.VOLTAGE_REF, "Scalars:scalars", 2)[0], [3.5, config.actuator.max_voltage])
     names = _view_names(tmp_path / "lqr.rrd")
     assert {"Filtered rates (Quanser's filter) [rad/s]", "Rate-limited reference [rad]"} <= names and "Filter state p" not in names

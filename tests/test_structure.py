@@ -181,3 +181,31 @@ def test_no_module_but_the_command_line_imports_the_command_line():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and "cli" in node.module.split(".") and node.level > 0:
                 raise AssertionError(f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}")
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_a_function_level_import_is_of_what_importing_its_module_does_not_load():
+    """A module that, once imported, has already loaded M gains nothing by importing M inside a
+    function: such an import goes to the top (the command line included)."""
+    import concurrent.futures
+
+    files = [p for p in sorted(PACKAGE.rglob("*.py")) if list(_function_level_imports(p))]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+    def loaded_by(path: Path) -> set[str]:
+        code = f"import sys, {_module_name(path)}; print(*sorted(sys.modules))"
+        return set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300, check=True).stdout.split())
+
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        loaded = dict(zip(files, pool.map(loaded_by, files)))
+    found = [
+        f"{path.relative_to(PACKAGE).as_posix()}:{line} imports {module} inside a function"
+        for path in files
+        for line, module in _function_level_imports(path)
+        if module in loaded[path] and (path.relative_to(PACKAGE).as_posix(), module) not in LAZY_CYCLES and module not in LAZY_PLATFORM
+    ]
+    assert found == []

@@ -214,13 +214,36 @@ def test_the_plan_hash_of_an_unchanged_plan_is_pinned():
     """--resume ties a table to its plan by this hash: the same plan must keep its value across versions."""
     from hover_twin.sweep import parse_vary
 
-    assert plan(SweepRequest(RunConfig(), SweepSettings()))[0].plan_hash == "677cd47cd8abdcab"
-    assert plan_hash(SweepRequest(RunConfig(), SweepSettings(), "diagonal", parse_angles("5:25:5"), ("pitch", "roll"))) == "677cd47cd8abdcab"
+    assert plan(SweepRequest(RunConfig(), SweepSettings()))[0].plan_hash == "0d96c5b31c80dac9"
+    assert plan_hash(SweepRequest(RunConfig(), SweepSettings(), "diagonal", parse_angles("5:25:5"), ("pitch", "roll"))) == "0d96c5b31c80dac9"
     vary = (parse_vary("faults.sensor_delay_periods=0,2"),)
     settings = SweepSettings(samples=2, thrust_coef=0.1)
     specs = plan(SweepRequest(short(), settings, ics="grid", angles=(5.0, 10.0), scenarios=("roll",), controllers=("paper", "lqr"), vary=vary))
     assert {s.plan_hash for s in specs} == {"03b19f7dfc2a0f1b"}
     assert plan_hash(SweepRequest(short(), settings, "grid", (5.0, 10.0), ("roll",), ("paper", "lqr"), vary)) == "03b19f7dfc2a0f1b"
+
+
+def test_the_plan_hash_takes_the_tables_of_the_plans_own_controllers_only():
+    """A plan's hash covers every shared table and its own controllers' tables: another controller's
+    table (or one added to the registry) leaves it as it was; its own controller's table changes it."""
+    from hover_twin.params import Gains, LqrParams
+
+    base = RunConfig()
+    paper = plan_hash(SweepRequest(base, SweepSettings(), controllers=("paper",)))
+    assert plan_hash(SweepRequest(dataclasses.replace(base, lqr=LqrParams(bias_voltage=3.0)), SweepSettings(), controllers=("paper",))) == paper
+    assert plan_hash(SweepRequest(dataclasses.replace(base, gains=Gains(alpha=(3.0, 3.0, 3.0))), SweepSettings())) != paper
+    lqr = plan_hash(SweepRequest(base, SweepSettings(), controllers=("lqr",)))
+    assert plan_hash(SweepRequest(dataclasses.replace(base, lqr=LqrParams(bias_voltage=3.0)), SweepSettings(), controllers=("lqr",))) != lqr
+    assert plan_hash(SweepRequest(dataclasses.replace(base, gains=Gains(alpha=(3.0, 3.0, 3.0))), SweepSettings(), controllers=("lqr",))) == lqr
+    # a new table beside the shared ones changes no hash of a plan that does not read it
+    from hover_twin.config import to_toml
+
+    assert "[lqr]" not in to_toml(base, ("plant", "gains")) and to_toml(base, ("gains", "plant")).startswith("[plant]")
+
+
+def test_run_sweep_without_settings_takes_the_defaults():
+    outcome = run_sweep(short(0.2), angles=(5.0,), scenarios=("pitch",), workers=1)
+    assert len(outcome.rows) == 1 and SweepRequest(short(0.2)).settings == SweepSettings()
 
 
 def test_run_sweep_plan_and_plan_hash_take_one_request(tmp_path, monkeypatch):

@@ -27,7 +27,7 @@ def register(sub) -> None:
         "compare",
         help="the twin against a recorded log: closed-loop replay of its references, open-loop prediction from its voltages",
         description=(
-            "Replays the log's references in closed loop with the controller the rig ran (Quanser's LQR by default) from "
+            f"Replays the log's references in closed loop with the controller the rig ran ({controllers.RIG_DEFAULT} by default) from "
             "the log's first attitude and reports per axis the RMS and max difference of the twin's encoder angles to the "
             "rig's, over the whole log and from --from on; the error of open-loop predictions of the angles from the logged "
             "voltages over several horizons; and the twin's controller fed the logged angles against the logged voltages."

@@ -14,7 +14,7 @@ from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_confi
 
 
 def register(sub) -> None:
-    drive = sub.add_parser("drive", help="run the paper's controller or the LQR against hover-twin serve, over UDP")
+    drive = sub.add_parser("drive", help="run a registered controller against hover-twin serve, over UDP")
     add_config(drive, "configuration file (the server's, for the same controller, reference and limits)")
     drive.add_argument("--controller", choices=controllers.NAMES, help=f"{controllers.choices_help()}; overrides [controller] name")
     drive.add_argument("--server", default="127.0.0.1:18920", metavar="HOST:PORT", help="the server (default 127.0.0.1:18920)")

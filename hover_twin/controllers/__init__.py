@@ -8,8 +8,10 @@ Its module provides
   the registry;
 - ``make(config)``: the :class:`~.base.CompiledController` with its parameters from the config;
 - ``label(config)``: one line for a run's summary;
-- ``SIGNAL_GROUPS``, ``recorded_parameters(config)`` and ``bias_voltage(config)``: what a
-  recording of a run shows of it (its internal signals with units, its parameters, its bias line).
+- ``SIGNAL_GROUPS`` (:class:`~.base.SignalGroup`), ``recorded_parameters(config)`` and
+  ``bias_voltage(config)``: what a recording of a run shows of it (its internal signals with units,
+  its parameters, and the voltage a motor holds at zero command, drawn with the voltages; for a
+  virtual-input controller that is eq. (6)'s ``actuator.bias_voltage``, which the core applies).
 
 Its entry names the config tables it reads (fields of :class:`~hover_twin.params.RunConfig`, each a
 dataclass of :mod:`hover_twin.params`: the schema of the config file). Everything else (the
@@ -28,7 +30,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from ..params import RunConfig
-    from .base import CompiledController
+    from .base import CompiledController, SignalGroup
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,7 @@ REGISTRY: tuple[ControllerEntry, ...] = (
 NAMES: tuple[str, ...] = tuple(e.name for e in REGISTRY)
 DEFAULT: str = NAMES[0]
 RIG_DEFAULT: str = next(e.name for e in REGISTRY if e.runs_on_rig)
-TABLES: tuple[str, ...] = tuple(t for e in REGISTRY for t in e.tables)  # every controller's config tables
+CONTROLLER_TABLES: tuple[str, ...] = tuple(t for e in REGISTRY for t in e.tables)  # every controller's config tables
 
 
 def entry(name: str) -> ControllerEntry:
@@ -83,8 +85,8 @@ def label(config: RunConfig) -> str:
     return f"{config.controller.name} ({module(config.controller.name).label(config)})"
 
 
-def signal_groups(name: str) -> tuple[tuple[str, str, tuple[str, ...], str], ...]:
-    """(key, title, signal names, unit) of what a recording shows of the controller ``name``."""
+def signal_groups(name: str) -> tuple[SignalGroup, ...]:
+    """What a recording shows of the controller ``name``'s internal signals."""
     return module(name).SIGNAL_GROUPS
 
 
@@ -99,6 +101,6 @@ def bias_voltage(config: RunConfig) -> float:
 
 
 __all__ = [
-    "ControllerEntry", "REGISTRY", "NAMES", "DEFAULT", "RIG_DEFAULT", "TABLES", "entry", "module", "modules", "choices_help",
+    "ControllerEntry", "REGISTRY", "NAMES", "DEFAULT", "RIG_DEFAULT", "CONTROLLER_TABLES", "entry", "module", "modules", "choices_help",
     "make_controller", "label", "signal_groups", "recorded_parameters", "bias_voltage",
 ]  # fmt: skip

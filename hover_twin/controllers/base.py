@@ -16,7 +16,7 @@ Two kinds:
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -35,6 +35,21 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
     def step(self, q_meas_wxyz, q_des_wxyz) -> tuple[float, ...]: ...
+
+
+class SignalGroup(NamedTuple):
+    """Internal signals a recording of a run shows together: entity ``controller/KEY``, a plot
+    titled ``title`` [``unit``], one series per signal (named ``series``, or the signal names)."""
+
+    key: str
+    title: str
+    signals: tuple[str, ...]
+    unit: str = ""
+    series: tuple[str, ...] | None = None
+
+    @property
+    def series_names(self) -> tuple[str, ...]:
+        return self.series if self.series is not None else self.signals
 
 
 class CompiledController:

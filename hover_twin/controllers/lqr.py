@@ -35,7 +35,7 @@ from numba import njit
 
 from ..params import LqrParams, ParameterError
 from ..quat import to_euler
-from .base import OUTPUT_VOLTAGE, CompiledController
+from .base import OUTPUT_VOLTAGE, CompiledController, SignalGroup
 from .discretize import zoh
 
 KIND = 1
@@ -54,11 +54,11 @@ P_K, P_VBIAS, P_ZOH, P_REF_STEP, N_PARAMS = 0, 24, 25, 31, 32
 S_STARTED, S_YAW, S_YAW_DES, S_FILTER, S_REF, N_STATE = 0, 1, 2, 3, 9, 12
 
 TWO_PI = 2.0 * math.pi
-# what a recording of a run shows of this controller: (key, title, signal names, unit)
+# what a recording of a run shows of this controller
 SIGNAL_GROUPS = (
-    ("angles", "Measured angles yaw, pitch, roll", ("yaw_meas_rad", "pitch_meas_rad", "roll_meas_rad"), "rad"),
-    ("rates", "Filtered rates (Quanser's filter)", ("yaw_rate_est_rad_s", "pitch_rate_est_rad_s", "roll_rate_est_rad_s"), "rad/s"),
-    ("reference", "Rate-limited reference", ("yaw_des_rad", "pitch_des_rad", "roll_des_rad"), "rad"),
+    SignalGroup("angles", "Measured angles yaw, pitch, roll", ("yaw_meas_rad", "pitch_meas_rad", "roll_meas_rad"), "rad"),
+    SignalGroup("rates", "Filtered rates (Quanser's filter)", ("yaw_rate_est_rad_s", "pitch_rate_est_rad_s", "roll_rate_est_rad_s"), "rad/s"),
+    SignalGroup("reference", "Rate-limited reference", ("yaw_des_rad", "pitch_des_rad", "roll_des_rad"), "rad"),
 )
 
 

@@ -14,15 +14,15 @@ from .. import _jit  # noqa: F401  (numba's cache folder, before any cached func
 from numba import njit
 
 from ..params import EstimateParams, Gains
-from .base import OUTPUT_VIRTUAL, CompiledController
+from .base import OUTPUT_VIRTUAL, CompiledController, SignalGroup
 from .discretize import zoh
 
 KIND = 0
 # what a recording of a run shows of this controller: (key, title, signal names, unit)
 SIGNAL_GROUPS = (
-    ("p", "Filter state p", ("p1", "p2", "p3"), ""),
-    ("eta", "Filter state eta", ("eta1", "eta2", "eta3"), ""),
-    ("ef", "Filtered error e_f", ("ef1", "ef2", "ef3"), ""),
+    SignalGroup("p", "Filter state p", ("p1", "p2", "p3")),
+    SignalGroup("eta", "Filter state eta", ("eta1", "eta2", "eta3")),
+    SignalGroup("e_f", "Filtered error e_f", ("ef1", "ef2", "ef3"), series=("e_f1", "e_f2", "e_f3")),
 )
 # params: law gain B_hat^-1 k (3), error gain 2 (k + alpha) (3), per axis ZOH (a11, a12, a21, a22, b1, b2) (18), bumpless
 P_GAIN, P_ERR, P_ZOH, P_BUMPLESS, N_PARAMS = 0, 3, 6, 24, 25

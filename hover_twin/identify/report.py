@@ -48,7 +48,7 @@ def identification(log: FlightLog, base: RunConfig, result: FitResult) -> Identi
     return Identification(log=log, base=base, fitted=dataclasses.replace(base, plant=result.plant), result=result)
 
 
-CLOSED_LOOP_TABLES = ("controller", *controllers.TABLES, "actuator", "sensor", "rates")  # what a closed-loop fit assumed
+CLOSED_LOOP_TABLES = ("controller", *controllers.CONTROLLER_TABLES, "actuator", "sensor", "rates")  # what a closed-loop fit assumed
 
 
 def plant_toml(ident: Identification) -> str:
@@ -172,7 +172,7 @@ def format_report(ident: Identification) -> str:
         + f" (base plant: {', '.join(_fmt(v) for v in lam_base)}; B_hat from [estimates])"
     )
     out.append("")
-    out.append("gain condition (43) with the identified plant (as check-gains --no-sweep):")
+    out.append("the paper's gain condition (43) with the identified plant (as check-gains --no-sweep):")
     out.append(format_analysis(ident.analysis))
     out.append("")
     what = "closed-loop runs" if r.method == "closed-loop" else "replays of the log"

@@ -75,8 +75,9 @@ Metadata (all static):
 
 =========================  ===================================================================
 ``metadata/config``        TextDocument: the effective configuration as TOML (config.to_toml)
-``metadata/parameters``    TextDocument (markdown): plant truth vs estimates, B, B_hat, Lambda,
-                           gains, limits; plus AnyValues with the same numbers
+``metadata/parameters``    TextDocument (markdown): the plant, B, the controller's own parameters
+                           (the paper's gains, B_hat, Lambda; the LQR's K, Q, R, ...), limits;
+                           plus AnyValues with the same numbers
 ``metadata/summary``       TextDocument (markdown): exit status, metrics, versions; plus
                            AnyValues (hover_twin_version, rerun_sdk_version, mujoco_version,
                            status, message, rows, every field of metrics.Metrics); written when
@@ -125,7 +126,8 @@ from .layout import (
     ATTITUDE,
     ATTITUDE_SERIES,
     AXES,
-    CONTROLLER,
+    CONTROLLER_U,
+    controller_entity,
     DESIRED,
     DISTURBANCE,
     ERROR_ANGLE,
@@ -170,7 +172,8 @@ __all__ = [
     "ATTITUDE",
     "ATTITUDE_SERIES",
     "AXES",
-    "CONTROLLER",
+    "CONTROLLER_U",
+    "controller_entity",
     "DEFAULT_BATCH_S",
     "DEFAULT_GRPC_URL",
     "DEFAULT_LATENCY_S",

@@ -40,12 +40,19 @@ DISTURBANCE = "disturbance/torque_B"  # only for runs with a [disturbance]
 # only for `hover-twin serve` (hover_twin.realtime): per period, us (latency NaN without a command in time), and 1 when
 # the period's command was late or missing (the previous voltages held)
 TIMING = {"lateness": "timing/lateness_us", "latency": "timing/latency_us", "late": "timing/late"}
-CONTROLLER = {"u": "controller/u", "p": "controller/p", "eta": "controller/eta", "ef": "controller/e_f"}  # the paper's groups
+CONTROLLER_U = "controller/u"  # the virtual input u of every run (eq. 5 of a voltage controller's command)
 
 
 def controller_entity(key: str) -> str:
-    """The entity of a controller's signal group (the paper's keep their names; another's is controller/KEY)."""
-    return CONTROLLER.get(key, f"controller/{key}")
+    """The entity of a controller's signal group (:class:`~hover_twin.controllers.base.SignalGroup`)."""
+    return f"controller/{key}"
+
+
+def series_colors(n: int) -> tuple:
+    """Colours of n series: components 1..3 red, green, blue; four as the motors; more from a palette."""
+    if n <= 3:
+        return TRIPLE[:n]
+    return QUAD if n == 4 else tuple(PALETTE[i % len(PALETTE)] for i in range(n))
 META_CONFIG = "metadata/config"
 META_PARAMETERS = "metadata/parameters"
 META_SUMMARY = "metadata/summary"
@@ -54,6 +61,7 @@ BLUE, ORANGE, GREY, RED = (31, 119, 180), (255, 127, 14), (150, 150, 150, 150), 
 TRIPLE = ((214, 39, 40), (44, 160, 44), (31, 119, 180))  # components 1, 2, 3: red, green, blue
 QUAD = ((31, 119, 180), (214, 39, 40), (23, 190, 207), (255, 127, 14))  # V1..V4 / rotors 1..4
 THRUST_RGB = (235, 180, 0)
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127))
 
 
 def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
@@ -71,9 +79,9 @@ def series_styles(config: RunConfig) -> list[tuple[str, rr.SeriesLines]]:
     refs = [f"bias {bias_voltage(config):g} V"] + (["limit V_max"] if math.isfinite(config.actuator.max_voltage) else [])
     style(VOLTAGE_REF, refs, [(90, 90, 90), (0, 0, 0)][: len(refs)], [1.0] * len(refs))
     style(ROTOR_SPEED, [f"rotor {i}" for i in range(1, 5)], QUAD)
-    style(CONTROLLER["u"], ["u1", "u2", "u3"], TRIPLE)
-    for key, _, names, _ in signal_groups(config.controller.name):
-        style(controller_entity(key), [n.replace("ef", "e_f", 1) if n.startswith("ef") else n for n in names], TRIPLE)
+    style(CONTROLLER_U, ["u1", "u2", "u3"], TRIPLE)
+    for group in signal_groups(config.controller.name):
+        style(controller_entity(group.key), group.series_names, series_colors(len(group.signals)))
     if config.disturbance.active:
         style(DISTURBANCE, ["tau_x (roll)", "tau_y (pitch)", "tau_z (yaw)"], TRIPLE)
     return styles
@@ -102,8 +110,8 @@ def blueprint(active_tab: int | str = 0, disturbance: bool = False, timing: bool
         name="Voltages",
     )
     controller_tab = rrb.Vertical(
-        plot(CONTROLLER["u"], "Virtual input u", "V^2"),
-        *(plot(controller_entity(key), title, unit) for key, title, _, unit in signal_groups(controller)),
+        plot(CONTROLLER_U, "Virtual input u", "V^2"),
+        *(plot(controller_entity(g.key), g.title, g.unit) for g in signal_groups(controller)),
         name="Controller",
     )
     info = rrb.Vertical(

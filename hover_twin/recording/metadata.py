@@ -8,6 +8,7 @@ import rerun as rr
 
 from .. import __version__
 from ..config import to_toml
+from .. import controllers
 from ..controllers import recorded_parameters
 from ..metrics import compute
 from ..params import RunConfig
@@ -104,7 +105,7 @@ def summary_markdown(result: SimResult, values: dict) -> str:
         "",
         f"- **status: {status}**",
         f"- initial Euler angles {_fmt(c.scenario.initial_euler_deg)} deg, seed {c.sensor.seed}",
-        f"- Lambda = {_diag(c.input_gain_mismatch)}",
+        f"- controller: {controllers.label(c)}",
         "",
         "| metric | value |",
         "|---|---|",

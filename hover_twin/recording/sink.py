@@ -205,7 +205,7 @@ class RecordingSink:
     def _set_signals(self, signals: tuple[str, ...]) -> None:
         """The Scalars entities and the raw-table columns they show, once the controller's signals are known."""
         self.signals = signals
-        groups_of = {"u": ("u1", "u2", "u3")} | {key: names for key, _, names, _ in signal_groups(self.config.controller.name)}
+        groups_of = {"u": ("u1", "u2", "u3")} | {g.key: g.signals for g in signal_groups(self.config.controller.name)}
         self.signal_cols = {key: _signal_columns(signals, names) for key, names in groups_of.items()}
         groups = [
             (VOLTAGE, list(range(COL_VOLTAGE.start, COL_VOLTAGE.stop))),

@@ -11,7 +11,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import ConfigError, to_toml
+from .. import controllers
+from ..config import TABLES, ConfigError, to_toml
 from ..params import ControllerParams, ParameterError, PlantParams, RunConfig, ScenarioParams
 from .vary import Axis, apply
 from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings
@@ -24,7 +25,7 @@ class SweepRequest:
     config's) and the ``--vary`` axes. :func:`plan` gives its runs, :func:`plan_hash` their hash."""
 
     base: RunConfig
-    settings: SweepSettings
+    settings: SweepSettings | None = None  # None: the defaults
     ics: str = "diagonal"
     angles: Sequence[float] = PAPER_ANGLES
     scenarios: Sequence[str] = PAPER_SCENARIOS
@@ -32,6 +33,8 @@ class SweepRequest:
     vary: Sequence[Axis] = ()
 
     def __post_init__(self):
+        if self.settings is None:
+            object.__setattr__(self, "settings", SweepSettings())
         object.__setattr__(self, "angles", tuple(self.angles))
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
         object.__setattr__(self, "controllers", tuple(self.controllers) if self.controllers else None)
@@ -128,10 +131,15 @@ def plan(request: SweepRequest) -> list[RunSpec]:
 
 
 def plan_hash(request: SweepRequest) -> str:
-    """16 hex digits of the request's every input (the rows of an output file carry it; --resume checks it)."""
+    """16 hex digits of the request's every input (the rows of an output file carry it; --resume checks it).
+
+    Of the config it takes the tables the plan's runs read: every shared one and those of the plan's
+    own controllers (a --vary axis is hashed with its table), so that another controller's table, or
+    a controller added to the registry, leaves the hash of a plan that does not run it as it was."""
     r = request
     angles = repr(tuple(float(a) for a in r.angles))
-    parts = [to_toml(r.base), repr(r.settings), r.ics, angles, repr(r.scenarios), repr(r.controller_names)]
+    others = {t for e in controllers.REGISTRY if e.name not in r.controller_names for t in e.tables}
+    parts = [to_toml(r.base, (t for t in TABLES if t not in others)), repr(r.settings), r.ics, angles, repr(r.scenarios), repr(r.controller_names)]
     if r.vary:
         parts.append(repr(r.vary))
     text = "\n".join(parts)
