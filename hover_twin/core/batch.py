@@ -25,7 +25,7 @@ from ..controllers import make_controller
 from ..params import RunConfig
 from ..plant import Plant, cached_plant
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
-from . import binding, loop
+from . import binding, entry, loop
 from .binding import initial_quat
 from .inputs import RunInputs
 from .mujoco_c import quiet_engine
@@ -109,6 +109,11 @@ class BatchRun:
         self.status = [_RunState() for _ in configs]
         self.logs = [RunLog(c, self.output) for c in configs]
         self.raw = np.zeros((self.nsim, self.n, self.ncols))  # (run, period, column): each run's table contiguous
+        self.periods = entry.BatchPeriods(
+            kind=self.kind, output=self.output, ctl_params=self.params, ctl_states=self.states, pointers=self.pointers,
+            sizes=self.sizes, run_params=self.run_params, run_states=self.run_states, q_des=self.q_des, noise=self.noise,
+            gust_normals=self.gust_normals, dropout=self.dropout, rows=self.raw, faults=self.faults, work=self.work,
+        )  # fmt: skip
 
     def run(self, progress: ProgressFn | None = None, *, copy: bool = True, stop=None) -> list[SimResult]:
         """One SimResult per run, in order. ``copy=False`` gives raw tables that are views into the
@@ -139,10 +144,7 @@ class BatchRun:
                     st.status, st.message = interrupted(st.rows, dt)
                 return
             k1 = min(k0 + chunk, self.n)
-            loop.run_batch_periods(
-                self.kind, self.output, self.params, self.states, self.pointers, self.sizes, self.run_params, self.run_states,
-                self.q_des, self.noise, self.gust_normals, self.dropout, self.raw, self.faults, self.work, active, k0, k1, done,
-            )  # fmt: skip
+            self.periods(active=active, k0=k0, k1=k1, done=done)
             for i in np.nonzero(active)[0].tolist():
                 st = self.status[i]
                 k = int(done[i])

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..controllers import make_controller
 from ..controllers.base import OUTPUT_VIRTUAL, CompiledController, Controller
-from . import binding, loop
+from . import binding, entry, loop
 from .binding import initial_quat
 from .inputs import RunInputs
 from .mujoco_c import quiet_engine
@@ -124,6 +124,11 @@ class ClosedLoop:
         if is_compiled(self.controller):
             periods = self._compiled_periods
             self.ctl_state = self.controller.initial_state()
+            ctl = self.controller
+            self.compiled = entry.RunPeriods(
+                kind=ctl.kind, output=ctl.output, ctl_params=ctl.params, ctl_state=self.ctl_state, pointers=self.pointers,
+                sizes=self.sizes, run_params=self.run_params, run_state=self.run_state, fault=self.fault, work=self.work,
+            )  # fmt: skip
         else:
             periods = self._python_periods
             self.controller.reset()
@@ -169,11 +174,7 @@ class ClosedLoop:
         return getattr(self.controller, "output", OUTPUT_VIRTUAL)
 
     def _compiled_periods(self, k0, q_des, noise, gust, dropout, table) -> int:
-        ctl = self.controller
-        return loop.run_periods(
-            ctl.kind, ctl.output, ctl.params, self.ctl_state, self.pointers, self.sizes, self.run_params, self.run_state,
-            k0, q_des, noise, gust, dropout, table, self.fault, self.work,
-        )  # fmt: skip
+        return self.compiled(k0=k0, q_des=q_des, noise=noise, gust_normals=gust, dropout=dropout, rows=table)
 
     def _python_periods(self, k0, q_des, noise, gust, dropout, table) -> int:
         """The per-period functions of the compiled loop, around a Python controller's step."""

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.signal import lfilter, savgol_filter
 
 from .. import quat
-from ..core import binding, loop, replay
+from ..core import binding, entry, loop, replay
 from ..core.actuator import effective_voltages
 from ..core.mujoco_c import quiet_engine
 from ..params import DisturbanceParams, FaultParams, PlantParams, RunConfig
@@ -123,13 +123,23 @@ class Windows:
             return cached
         plant = build_plant(params, self.config.rates, self.model_path)
         datas = [plant.new_data() for _ in range(self.lanes)]
-        pointers = np.stack([replay.lane_pointers(plant, d) for d in datas])
-        run_params = binding.run_params(dataclasses.replace(self.config, plant=params))  # the plant's thrust curve
-        entry = (plant, datas, pointers, run_params, self._actuator_states(plant))
+        replay_windows = entry.ReplayWindows(
+            pointers=np.stack([replay.lane_pointers(plant, d) for d in datas]),
+            sizes=binding.sizes(datas[0]),
+            na=plant.model.na,
+            run_params=binding.run_params(dataclasses.replace(self.config, plant=params)),  # the plant's thrust curve
+            run_state=self.run_state,
+            starts=self.starts,
+            voltages=self.voltage_V,
+            rows=self.rows,
+            faults=self.faults,
+            done=self.done,
+        )
+        cached = (plant, datas, replay_windows, self._actuator_states(plant))
         if len(self._plants) >= PLANT_CACHE:
             self._plants.pop(next(iter(self._plants)))
-        self._plants[params] = entry
-        return entry
+        self._plants[params] = cached
+        return cached
 
     def _actuator_states(self, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
         """Absolute rotor spin rates (W, n_rotors) and thrust filter states (W, na) at each window start.
@@ -185,15 +195,11 @@ class Windows:
 
     def simulate(self, params: PlantParams, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Replayed rows (W, L, ROW_WIDTH) and complete rows per window (W,)."""
-        plant, datas, pointers, run_params, (speed, act) = self._plant(params)
+        plant, datas, replay_windows, (speed, act) = self._plant(params)
         qpos0, qvel0, act0 = self.start_states(plant, np.asarray(local).reshape(self.count, N_LOCAL), speed, act)
-        sizes = binding.sizes(datas[0])
         self.faults[:] = 0.0
         with quiet_engine():
-            replay.replay_windows(
-                pointers, sizes, plant.model.na, run_params, self.run_state, self.starts, qpos0, qvel0, act0,
-                self.voltage_V, self.rows, self.faults, self.done,
-            )  # fmt: skip
+            replay_windows(qpos0=qpos0, qvel0=qvel0, act0=act0)
         return self.rows, self.done
 
     def angles_rad(self, params: PlantParams, local: np.ndarray) -> np.ndarray:
