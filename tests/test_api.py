@@ -1,0 +1,113 @@
+"""The public API (hover_twin.__all__): every name resolves, the package import stays light, the
+README's "Python API" lists exactly these names."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium  # noqa: F401  (HoverEnv and HoverVectorEnv are in __all__: the test extra has gymnasium)
+import pytest
+
+import hover_twin
+
+ROOT = Path(__file__).resolve().parent.parent
+HEAVY = ("gymnasium", "dask", "distributed", "matplotlib", "numba", "mujoco", "rerun", "scipy", "llvmlite")
+
+
+def modules_after(code: str) -> list[str]:
+    """The modules loaded in a fresh interpreter by ``code``."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    script = f"{code}\nimport json, sys; print(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120, check=True)
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def top_level(modules: list[str]) -> set[str]:
+    return {m.split(".")[0] for m in modules}
+
+
+def test_every_public_name_resolves():
+    assert len(set(hover_twin.__all__)) == len(hover_twin.__all__)
+    for name in hover_twin.__all__:
+        assert getattr(hover_twin, name) is not None, name
+    assert set(hover_twin.__all__) <= set(dir(hover_twin))
+    namespace: dict = {}
+    exec("from hover_twin import *", namespace)
+    assert set(hover_twin.__all__) <= set(namespace)
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        hover_twin.no_such_name  # noqa: B018
+
+
+def test_the_names_are_the_objects_of_their_modules():
+    from hover_twin.config import load_config
+    from hover_twin.core.single import simulate
+    from hover_twin.params import RunConfig
+    from hover_twin.sweep import run_sweep
+
+    assert hover_twin.simulate is simulate and hover_twin.RunConfig is RunConfig
+    assert hover_twin.load_config is load_config and hover_twin.run_sweep is run_sweep
+    assert callable(hover_twin.identify) and callable(hover_twin.compare)
+    assert hover_twin.metrics.__name__ == "hover_twin.metrics" and hover_twin.hil.__name__ == "hover_twin.hil"
+
+
+def test_import_hover_twin_loads_nothing_heavy():
+    loaded = modules_after("import hover_twin")
+    assert not top_level(loaded) & set(HEAVY), sorted(top_level(loaded) & set(HEAVY))
+    assert [m for m in loaded if m.startswith("hover_twin")] == ["hover_twin"]
+    assert "numpy" not in top_level(loaded)
+
+
+def test_a_name_loads_only_what_it_needs():
+    config = top_level(modules_after("from hover_twin import RunConfig, load_config, ParameterError, ConfigError"))
+    assert not config & {*HEAVY, "numpy"}
+    run = modules_after("import hover_twin; hover_twin.simulate, hover_twin.SimResult, hover_twin.metrics, hover_twin.run_batch")
+    assert not top_level(run) & {"gymnasium", "dask", "distributed", "matplotlib", "rerun"}
+    assert not [m for m in run if m.startswith(("hover_twin.identify", "hover_twin.compare", "hover_twin.env", "hover_twin.sweep", "hover_twin.recording"))]
+
+
+def test_simulate_identify_and_compare_stay_the_functions_whatever_was_imported_first():
+    """Modules of these names exist; importing one before or after the name is used does not make
+    the package's name the module."""
+    code = """
+import types
+import hover_twin.simulate, hover_twin.identify, hover_twin.compare
+import hover_twin
+early = [isinstance(getattr(hover_twin, n), types.FunctionType) for n in ("simulate", "identify", "compare")]
+from hover_twin.identify import fit
+from hover_twin.simulate import ClosedLoop
+import hover_twin.compare.report
+late = [isinstance(getattr(hover_twin, n), types.FunctionType) for n in ("simulate", "identify", "compare")]
+from hover_twin import simulate, identify
+assert early == late == [True] * 3, (early, late)
+assert simulate.__module__ == "hover_twin.core.single" and identify.__module__ == "hover_twin.identify"
+"""
+    modules_after(code)
+
+
+def readme_api_names() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    match = re.search(r"^## Python API\n(.*?)(?=^## )", text, flags=re.S | re.M)
+    assert match, "README.md has no '## Python API' section"
+    return re.findall(r"^\| `(\w+)` \|", match.group(1), flags=re.M)
+
+
+def test_the_readme_lists_exactly_the_public_names():
+    listed = readme_api_names()
+    assert len(listed) == len(set(listed)), "a name listed twice"
+    assert set(listed) == set(hover_twin.__all__), (sorted(set(listed) - set(hover_twin.__all__)), sorted(set(hover_twin.__all__) - set(listed)))
+
+
+def test_the_readme_examples_of_the_configuration_run():
+    """The table's examples that only build configuration are evaluated (the others run whole
+    simulations, fits or viewers, which their own tests cover)."""
+    text = (ROOT / "README.md").read_text()
+    section = re.search(r"^## Python API\n(.*?)(?=^## )", text, flags=re.S | re.M).group(1)
+    examples = re.findall(r"^\| `\w+` \| .* \| `(ht\.(?:\w+Params(?:\.preset)?|Gains|SweepSettings|build_config|to_toml)\(.*\))` \|$", section, flags=re.M)
+    assert len(examples) >= 12, examples
+    for example in examples:
+        eval(example, {"ht": hover_twin, "cfg": hover_twin.RunConfig()})
