@@ -52,26 +52,31 @@ class _Check:
 
     def array(self, name: str, value, dtype: np.dtype, *shapes: tuple, writable: bool = False) -> np.ndarray:
         """``value`` as it is, if it has ``dtype``, one of ``shapes``, C order (and is writable)."""
-        dims = self.dims
-        options = [tuple(dims.get(d, d) if isinstance(d, str) else d for d in shape) for shape in shapes]
+        if isinstance(value, np.ndarray) and value.dtype == dtype:
+            flags = value.flags
+            if flags.c_contiguous and (flags.writeable or not writable):
+                dims, got = self.dims, value.shape
+                for shape in shapes:
+                    if len(shape) != len(got):
+                        continue
+                    for e, g in zip(shape, got):
+                        if (dims.get(e, g) if isinstance(e, str) else e) != g:
+                            break
+                    else:
+                        for e, g in zip(shape, got):
+                            if isinstance(e, str):
+                                dims[e] = g
+                        return value
+        self.refuse(name, value, dtype, shapes, writable)
+
+    def refuse(self, name: str, value, dtype: np.dtype, shapes: tuple, writable: bool):
+        options = [tuple(self.dims.get(d, d) if isinstance(d, str) else d for d in shape) for shape in shapes]
         expected = f"{dtype} " + " or ".join(_shape_text(s) for s in options) + ", C-contiguous" + (", writable" if writable else "")
         if not isinstance(value, np.ndarray):
             self.fail(name, expected, f"{type(value).__name__}")
-        got_shape = value.shape
-        match = None
-        for option in options:
-            if len(option) == len(got_shape) and all(isinstance(e, str) or e == g for e, g in zip(option, got_shape)):
-                match = option
-                break
-        bad = match is None or value.dtype != dtype or not value.flags.c_contiguous or (writable and not value.flags.writeable)
-        if bad:
-            flags = "" if value.flags.c_contiguous else ", not C-contiguous"
-            flags += ", read-only" if writable and not value.flags.writeable else ""
-            self.fail(name, expected, f"{value.dtype} {_shape_text(got_shape)}{flags}")
-        for e, g in zip(match, got_shape):
-            if isinstance(e, str):
-                dims[e] = g
-        return value
+        flags = "" if value.flags.c_contiguous else ", not C-contiguous"
+        flags += ", read-only" if writable and not value.flags.writeable else ""
+        self.fail(name, expected, f"{value.dtype} {_shape_text(value.shape)}{flags}")
 
     def integer(self, name: str, value, low: int = 0, high: int | None = None) -> int:
         """``value`` if it is an integer in [low, high]."""
