@@ -88,6 +88,11 @@ class _Check:
         return value
 
 
+def _fits(value, shape: tuple) -> bool:
+    """The quick test of a float64 array (the full one, :meth:`_Check.array`, says what is wrong)."""
+    return value.__class__ is np.ndarray and value.shape == shape and value.dtype == _F64 and value.flags.c_contiguous
+
+
 def _check_sizes(check: _Check, sizes) -> np.ndarray:
     check.array("sizes", sizes, _I64, (loop.N_SIZES,))
     nq, nv, nu, nwarn, wstride = (int(x) for x in sizes)
@@ -129,6 +134,21 @@ class RunPeriods:
         self.substeps = int(run_params[loop.R_SUBSTEPS])
 
     def __call__(self, *, k0: int, q_des, noise, gust_normals, dropout, rows) -> int:
+        # a single run calls this once per chunk: the usual arguments pass a quick test, the rest the full check
+        n = q_des.shape[0] if q_des.__class__ is np.ndarray and q_des.ndim == 2 else -1
+        quick = (
+            k0.__class__ is int and k0 >= 0 and _fits(q_des, (n, 4)) and _fits(noise, (n, 4))
+            and (_fits(gust_normals, (n * self.substeps, 3)) or _fits(gust_normals, (0, 3)))
+            and (_fits(dropout, (n,)) or _fits(dropout, (0,))) and _fits(rows, (n, self.columns)) and rows.flags.writeable
+        )  # fmt: skip
+        if not quick:
+            self._check(k0, q_des, noise, gust_normals, dropout, rows)
+        return loop.run_periods(
+            self.kind, self.output, self.ctl_params, self.ctl_state, self.pointers, self.sizes, self.run_params, self.run_state,
+            k0, q_des, noise, gust_normals, dropout, rows, self.fault, self.work,
+        )  # fmt: skip
+
+    def _check(self, k0, q_des, noise, gust_normals, dropout, rows) -> None:
         check = _Check("run_periods")
         check.integer("k0", k0)
         check.array("q_des", q_des, _F64, ("n", 4))
@@ -137,10 +157,6 @@ class RunPeriods:
         check.array("gust_normals", gust_normals, _F64, (n * self.substeps, 3), (0, 3))
         check.array("dropout", dropout, _F64, (n,), (0,))
         check.array("rows", rows, _F64, (n, self.columns), writable=True)
-        return loop.run_periods(
-            self.kind, self.output, self.ctl_params, self.ctl_state, self.pointers, self.sizes, self.run_params, self.run_state,
-            k0, q_des, noise, gust_normals, dropout, rows, self.fault, self.work,
-        )  # fmt: skip
 
 
 class BatchPeriods:
