@@ -44,6 +44,7 @@ _API: dict[str, tuple[str, str | None]] = {
     "RateParams": ("hover_twin.params", "RateParams"),
     "ScenarioParams": ("hover_twin.params", "ScenarioParams"),
     "ControllerParams": ("hover_twin.params", "ControllerParams"),
+    "controllers": ("hover_twin.controllers", None),
     "EstimateParams": ("hover_twin.params", "EstimateParams"),
     "Gains": ("hover_twin.params", "Gains"),
     "LqrParams": ("hover_twin.params", "LqrParams"),
@@ -57,6 +58,7 @@ _API: dict[str, tuple[str, str | None]] = {
     # many runs
     "run_sweep": ("hover_twin.sweep", "run_sweep"),
     "SweepSettings": ("hover_twin.sweep", "SweepSettings"),
+    "SweepRequest": ("hover_twin.sweep.plan", "SweepRequest"),
     # recordings
     "record_run": ("hover_twin.recording.transport", "record_run"),
     "view": ("hover_twin.recording.transport", "view"),

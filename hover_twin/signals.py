@@ -8,7 +8,9 @@ not be cut in half (a chunk handed to every observer, a file being published) ru
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
 
 
@@ -68,9 +70,7 @@ def exit_deadline(deadline_s: float = STUCK_EXIT_DEADLINE_S, exit_code: int = 13
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    import os
     import socket
-    import sys
 
     from .files import remove_temporaries
 

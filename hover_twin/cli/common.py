@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 EXIT_OK, EXIT_USAGE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 3, 130
@@ -67,8 +68,6 @@ def config_for_log(config_path: Path | None, log) -> tuple:
 
 def exit_code(status, message: str) -> int:
     """The exit code of a run's status (an output error also said in one line on stderr)."""
-    import sys
-
     from ..result import ExitStatus
 
     if status is ExitStatus.OUTPUT_ERROR:

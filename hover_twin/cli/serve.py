@@ -11,6 +11,7 @@ from ..config import load_config
 from ..files import check_writable
 from ..result import ExitStatus
 from .common import EXIT_FAULT, UsageError, exit_code, add_config, positive_float, whole_number
+from ..files import WriteFailed, write_text
 
 
 def register(sub) -> None:
@@ -63,7 +64,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
     from ..core.mujoco_c import warning_message
     from ..core import loop
-    from ..files import WriteFailed, write_text
     from ..realtime.outputs import OutputFailed, OutputProcess, OutputRefused, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..plant import cached_plant

@@ -20,6 +20,7 @@ from ..params import PAPER_ANGLES, PAPER_SCENARIOS, SCENARIOS
 from ..files import OutputError
 from ..signals import terminate_as_interrupt
 from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
+from ..files import Target
 
 
 def register(subparsers) -> None:
@@ -107,8 +108,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"hover-twin: error: {outcome.output_error}", file=sys.stderr)
         return EXIT_FAULT
     if outcome.interrupted:
-        from ..files import Target
-
         kept = args.out is not None and not Target(args.out, "--out").streamed
         where = f"; {len(outcome.rows)} finished runs kept in {part_path(args.out)} (continue with --resume)" if kept else ""
         print(f"hover-twin: {outcome.lost or 'interrupted'}{where}", file=sys.stderr)

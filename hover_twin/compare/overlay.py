@@ -18,6 +18,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
 from ..recording.document import TIMELINE, rrd_document, send_series
 from .replay import AXES, Comparison
@@ -30,9 +32,6 @@ ROTOR_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40))
 
 def write_overlay(c: Comparison, path: Path, report: str) -> None:
     """An .rrd at ``path``, complete before it appears there."""
-    import rerun as rr
-    import rerun.blueprint as rrb
-
     n = c.difference_deg.shape[0]
     t = c.time_s
     blueprint = rrb.Blueprint(

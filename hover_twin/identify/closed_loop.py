@@ -33,8 +33,9 @@ from .. import quat
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
 from ..simulate import simulate
-from .fitting import FittedKeys
+from .fitting import FitError, FittedKeys, _inverse, errors_of
 from .parameters import Parameterization
+from .blas import single_threaded_blas
 
 # finite-difference steps, in units of each key's scale (its factor): a coarse stage that does not feel the
 # encoder counts' roughness, then a fine one (also the intervals' Jacobian)
@@ -189,8 +190,6 @@ def start_factors(p: Parameterization) -> np.ndarray:
 
 def cluster_intervals(jac: np.ndarray, r: np.ndarray, periods_per_block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(classic std, cluster std, correlation, number of blocks) of the factors at the optimum."""
-    from .fitting import _inverse, errors_of
-
     m, n = jac.shape
     a_inv, undetermined = _inverse(jac.T @ jac)
     s2 = float(r @ r) / max(m - n, 1)
@@ -205,9 +204,6 @@ def cluster_intervals(jac: np.ndarray, r: np.ndarray, periods_per_block: int) ->
 
 def fit_closed_loop(log: FlightLog, config: RunConfig, keys: tuple[str, ...], *, fit_s: float = math.inf) -> ClosedLoopFit:
     """Fit ``keys`` of ``config.plant`` to the log's angles in closed loop over its first ``fit_s`` seconds."""
-    from .blas import single_threaded_blas
-    from .fitting import FitError
-
     start = time.perf_counter()
     p = Parameterization(config.plant, keys)
     problem = ClosedLoopProblem(log, config, p, fit_s)

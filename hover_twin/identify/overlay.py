@@ -20,6 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
 from ..quat import wrap_angle
 from ..recording.document import TIMELINE, rrd_document, send_series
@@ -33,9 +35,6 @@ RESIDUAL_COLORS = ((220, 50, 50), (50, 160, 50), (50, 90, 220))
 
 def write_overlay(ident: Identification, path: Path, report: str | None = None) -> None:
     """An .rrd at ``path``, written to a temporary name beside it and renamed when complete."""
-    import rerun as rr
-    import rerun.blueprint as rrb
-
     r = ident.result
     dt = ident.base.rates.control_dt
     if r.method == "closed-loop":  # one closed loop from the log's start

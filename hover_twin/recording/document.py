@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Iterator
 
 import numpy as np
+import rerun as rr
 
 from ..files import atomic_path
 
@@ -18,8 +19,6 @@ TIMELINE = "sim_time"
 def rrd_document(path: Path, application_id: str, name: str, blueprint, flag: str = "--rrd") -> Iterator:
     """A recording stream saving to a temporary name beside ``path``, its footer written and the file
     renamed into place when the block ends; nothing at ``path`` if the block raises."""
-    import rerun as rr
-
     with atomic_path(path, flag) as tmp:
         rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
         rec.save(str(tmp), default_blueprint=blueprint)
@@ -32,8 +31,6 @@ def rrd_document(path: Path, application_id: str, name: str, blueprint, flag: st
 
 def send_series(rec, entity: str, time_s: np.ndarray, table: np.ndarray, names, colors) -> None:
     """Scalars of ``table`` (rows at ``time_s``) under ``entity``, styled once (static)."""
-    import rerun as rr
-
     rec.log(entity, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
     rec.send_columns(
         entity, indexes=[rr.TimeColumn(TIMELINE, duration=time_s)], columns=rr.Scalars.columns(scalars=np.ascontiguousarray(table))
