@@ -43,7 +43,9 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
-from hover_twin.simulate import cached_plant, initial_quat, simulate  # noqa: E402
+from hover_twin.core.binding import initial_quat  # noqa: E402
+from hover_twin.plant import cached_plant  # noqa: E402
+from hover_twin.simulate import simulate  # noqa: E402
 
 
 def bare_rate(steps: int = 100_000, timers: bool = True) -> float:

@@ -43,7 +43,7 @@ def measure_recording_overhead(
     the default 20 s run). Without a ``config`` the same figures of a ``long_duration_s`` run follow
     with the prefix ``long_`` (and ``long_duration_s``), unless ``long_duration_s`` is None.
     """
-    from hover_twin.simulate import cached_plant
+    from hover_twin.plant import cached_plant
 
     out = _overhead(config if config is not None else RunConfig(), repeats, folder)
     if config is None and long_duration_s:
@@ -59,7 +59,8 @@ def measure_recording_overhead(
 
 def _overhead(config: RunConfig, repeats: int, folder) -> dict:
     from hover_twin.recording import record_run
-    from hover_twin.simulate import cached_plant, simulate
+    from hover_twin.plant import cached_plant
+    from hover_twin.simulate import simulate
 
     cached_plant(config.plant, config.rates)
     simulate(config)  # warm up: model compile, lookup tables, imports

@@ -3,9 +3,17 @@ command at a time (the drivers call the compiled functions themselves)."""
 
 import numpy as np
 
-from hover_twin.core.actuator import voltages
+from hover_twin.controllers.base import OUTPUT_VIRTUAL
+from hover_twin.core.actuator import actuate
 from hover_twin.core.sensor import encoder_angles, encoder_resolution, initial_measurement, measure
 from hover_twin.params import ActuatorParams, SensorParams
+
+
+def voltages(u1, u2, u3, bias_voltage, max_voltage):
+    """Eq. (6) and the limit, through the drivers' own compiled ``actuate``: (V1, V2, V3, V4, saturated_mask)."""
+    cmd, v, u, scratch = np.array([u1, u2, u3, 0.0]), np.empty(4), np.empty(3), np.empty(4)
+    mask = actuate(OUTPUT_VIRTUAL, cmd, bias_voltage, max_voltage, v, u, scratch)
+    return float(v[0]), float(v[1]), float(v[2]), float(v[3]), int(mask)
 
 
 class GimbalSensor:

@@ -162,7 +162,7 @@ def test_chunk_observers_see_each_chunk_once_in_order():
 
 
 def test_chunked_inputs_equal_one_draw_for_the_whole_run():
-    from hover_twin.simulate import RunInputs, run_inputs
+    from hover_twin.core.inputs import RunInputs, run_inputs
 
     q_des, noise = run_inputs(SHORT)
     inputs = RunInputs(SHORT)
@@ -223,7 +223,8 @@ def test_mujoco_warning_is_a_physics_fault_named_after_the_warning(tmp_path, mon
     """A plant whose physics blows up (a bad model the loop cannot see): NaN state, MuJoCo resets."""
     monkeypatch.chdir(tmp_path)
     config = dataclasses.replace(RunConfig().ideal(), scenario=ScenarioParams(duration=2.0))
-    from hover_twin.simulate import ClosedLoop, cached_plant
+    from hover_twin.plant import cached_plant
+    from hover_twin.simulate import ClosedLoop
 
     plant = cached_plant(config.plant, config.rates)
     loop = ClosedLoop(config, plant, PaperController(config.gains, config.estimates, config.rates.control_dt))
@@ -258,7 +259,8 @@ def test_an_interrupt_during_an_observer_is_delivered_after_every_observer_had_t
 def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error():
     """The CI version of scripts/long_run.py (1 h: 21 s wall, 64 MB peak RSS, flat over the hour)."""
     from hover_twin.metrics import compute
-    from hover_twin.simulate import ClosedLoop, cached_plant
+    from hover_twin.plant import cached_plant
+    from hover_twin.simulate import ClosedLoop
 
     config = _with(SHORT, scenario=dict(duration=120.0))
     norms, worst_late, table_rows = [], [], []

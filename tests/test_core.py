@@ -20,7 +20,8 @@ from hover_twin.core.batch import BatchRun, group_key, run_batch
 from hover_twin.metrics import compute
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.result import N_STATE_COLS, ExitStatus
-from hover_twin.simulate import ClosedLoop, cached_plant, simulate
+from hover_twin.plant import cached_plant
+from hover_twin.simulate import ClosedLoop, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 

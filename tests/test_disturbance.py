@@ -14,7 +14,8 @@ from hover_twin.core.disturbance import advance_gust, disturbance_params
 from hover_twin.core.inputs import RunInputs
 from hover_twin.params import DisturbanceParams, FaultParams, ParameterError, RunConfig, ScenarioParams
 from hover_twin.result import FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR, ExitStatus
-from hover_twin.simulate import ClosedLoop, cached_plant, simulate
+from hover_twin.plant import cached_plant
+from hover_twin.simulate import ClosedLoop, simulate
 from shims import GimbalSensor
 
 

@@ -15,7 +15,8 @@ from hover_twin.core import mujoco_c
 from hover_twin.metrics import MAX_ERROR_FROM_S, RMS_ERROR_FROM_S, SETTLE_BAND_DEG, MetricsAccumulator, compute
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import SimResult
-from hover_twin.simulate import cached_plant, simulate
+from hover_twin.plant import cached_plant
+from hover_twin.simulate import simulate
 from hover_twin.sweep.rows import TAIL_FRACTION, RowMetrics
 
 

@@ -8,7 +8,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from hover_twin import quat
-from hover_twin.core.actuator import virtual_input, voltages
+from hover_twin.core.actuator import virtual_input
+from shims import voltages
 from hover_twin.config import ConfigError, build_config
 from hover_twin.params import RunConfig
 from hover_twin.core.sensor import encoder_resolution, quantize

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from hover_twin import quat
-from hover_twin.core.actuator import virtual_input, voltages
+from hover_twin.core.actuator import virtual_input
+from shims import voltages
 from hover_twin.params import ActuatorParams, SensorParams
 from hover_twin.core.sensor import encoder_resolution, noise_multipliers, quantize
 from shims import GimbalSensor, VoltageMap

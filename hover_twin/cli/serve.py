@@ -62,8 +62,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     budget_s = args.budget_ms * 1e-3 if args.budget_ms is not None else None
     if args.rt_priority is not None and args.rt_priority > 99:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
-    from ..core.mujoco_c import warning_message
-    from ..core import loop
+    from ..core.status import physics_warning
     from ..realtime.outputs import OutputFailed, OutputProcess, OutputRefused, RunFeed
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..plant import cached_plant
@@ -105,9 +104,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             else:
                 status, message = ExitStatus.INTERRUPTED, "interrupted before a client came"
             server.send_final(status)
-            fault, data = server.lanes.faults[0], server.lanes.data[0]
-            warning = warning_message(data) if int(fault[0]) == loop.PHYSICS_WARNING else None
-            result = feed.finish(status, message, server.rows, warning)
+            result = feed.finish(status, message, server.rows, physics_warning(server.lanes.faults[0], server.lanes.data[0]))
             result.wall_time_s = server.stats.wall_s
     finally:
         server.close()

@@ -99,16 +99,6 @@ def actuate(output, cmd, bias_voltage, max_voltage, voltage_V, u, scratch):
 
 
 @njit(cache=True)
-def voltages(u1, u2, u3, bias_voltage, max_voltage):
-    """Eq. (6) and the limit: (V1, V2, V3, V4, saturated_mask)."""
-    raw = np.empty(4)
-    v = np.empty(4)
-    eq6(u1, u2, u3, bias_voltage, raw)
-    mask = _limit(raw, max_voltage, v)
-    return v[0], v[1], v[2], v[3], mask
-
-
-@njit(cache=True)
 def _virtual_rows(v, u):
     for k in range(v.shape[0]):
         eq5(v[k], u[k])

@@ -102,6 +102,11 @@ def interrupted(rows: int, control_dt: float) -> tuple[ExitStatus, str]:
     return ExitStatus.INTERRUPTED, f"interrupted at t = {rows * control_dt:.3f} s"
 
 
+def physics_warning(fault: np.ndarray, data: mujoco.MjData) -> str | None:
+    """MuJoCo's message if the loop's ``fault`` is a physics warning (else None)."""
+    return warning_message(data) if int(fault[0]) == loop.PHYSICS_WARNING else None
+
+
 class RunLog:
     """One run's bookkeeping between stretches of compiled periods, the same in every driver (single
     run, batch, environment recordings, the real-time server's outputs): the scheduled events as the
@@ -141,6 +146,15 @@ class RunLog:
             self.warning(rows, warning_message(data))
         self.saturation(sat, k0)
         return status, message
+
+    def end(self, status: ExitStatus, message: str, rows: int, warning: str | None = None) -> list[tuple[float, str]]:
+        """The end of a run whose last period's fault was not read through :meth:`chunk` (an env's
+        recording, the real-time server's outputs): the events due, MuJoCo's ``warning`` (see
+        :func:`physics_warning`) and the exit status; the events."""
+        self.due(rows)
+        if warning is not None:
+            self.warning(rows, warning)
+        return self.close(status, message, rows)
 
     def close(self, status: ExitStatus, message: str, rows: int) -> list[tuple[float, str]]:
         """The exit status as the last event (a run that completed has none); the events."""

@@ -11,9 +11,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
-from ..core import loop
-from ..core.mujoco_c import warning_message
-from ..core.status import RunLog
+from ..core.status import RunLog, physics_warning
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, ExitStatus, SimResult
 from . import step
@@ -109,9 +107,7 @@ class EpisodeRecorder:
         sink, stack = self._sink, self._stack
         lanes, i = self.lanes, self.lane
         k = lanes.period(i)
-        if int(lanes.faults[i, 0]) == loop.PHYSICS_WARNING:
-            self._log.warning(k, warning_message(lanes.data[i]))
-        self._log.close(status, message, k)
+        self._log.end(status, message, k, physics_warning(lanes.faults[i], lanes.data[i]))
         k0 = min(int(lanes.counters[i, step.BASE]), k)
         try:
             sink.finish(self._view(k0, k, status, message))

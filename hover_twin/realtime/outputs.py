@@ -93,10 +93,7 @@ class OutputFeed:
     def finish(self, status: ExitStatus, message: str, rows: int, warning: str | None) -> SimResult:
         """The end's events (``warning``: MuJoCo's message of a physics warning); the run's result
         (its last chunk's rows, the summary over all of them) for the observers' ``finish``."""
-        self.log.due(rows)
-        if warning is not None:
-            self.log.warning(rows, warning)
-        self.log.close(status, message, rows)
+        self.log.end(status, message, rows, warning)
         k0, raw, q_des = self.last if self.last is not None else (0, np.zeros((0, N_STATE_COLS + len(self.names))), np.zeros((0, 4)))
         return SimResult(
             config=self.config, raw=raw, controller_signals=self.names, quat_des_wxyz=q_des, status=status, message=message,
