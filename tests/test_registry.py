@@ -7,6 +7,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import math
+import os
 import typing
 from pathlib import Path
 
@@ -161,3 +162,110 @@ def test_the_listing_check_finds_a_listing():
             path.parent.mkdir(exist_ok=True)
             path.write_text(source)
             assert _listings(path, names, modules), source
+
+
+HOLD_MODULE = '''"""A controller for the extension test: every motor at one constant voltage."""
+
+import numpy as np
+from .. import _jit  # noqa: F401
+from numba import njit
+
+from .base import OUTPUT_VOLTAGE, CompiledController, SignalGroup
+
+KIND = 7
+SIGNAL_GROUPS = (SignalGroup("hold", "Held voltage", ("hold_V",), "V"),)
+
+
+@njit(cache=True)
+def step(params, state, q_meas, q_des, cmd, internals):
+    for i in range(4):
+        cmd[i] = params[0]
+    internals[0] = params[0]
+
+
+class HoldController(CompiledController):
+    name = "hold"
+    kind = KIND
+    output = OUTPUT_VOLTAGE
+    internal_names = ("hold_V",)
+
+    def __init__(self, voltage_V):
+        self.params = np.array([voltage_V])
+        self.reset()
+
+    def initial_state(self):
+        return np.zeros(1)
+
+
+def make(config):
+    return HoldController(config.actuator.bias_voltage + 1.5)
+
+
+def label(config):
+    return "every motor held"
+
+
+def recorded_parameters(config):
+    return ["- controller: every motor held"], {"hold_V": config.actuator.bias_voltage + 1.5}
+
+
+def bias_voltage(config):
+    return config.actuator.bias_voltage + 1.5
+'''
+
+HOLD_CHECK = '''
+import sys
+import numpy as np
+from hover_twin import controllers
+from hover_twin.cli import main
+from hover_twin.core.batch import run_batch
+from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
+from hover_twin.recording import record_run
+from hover_twin.simulate import simulate
+from hover_twin.sweep import SweepRequest, run_sweep
+from hover_twin.sweep.plan import plan_hash
+
+assert controllers.NAMES[-1] == "hold", controllers.NAMES
+config = RunConfig(controller=ControllerParams("hold"), scenario=ScenarioParams(duration=0.5))
+alone = simulate(config)
+assert alone.status.value == "completed" and np.all(alone.voltage_V == 3.5), alone.voltage_V[:2]
+batch = run_batch([config, config], nthread=1)
+assert all(np.array_equal(b.raw, alone.raw) for b in batch)
+outcome = run_sweep(config, angles=(5.0,), scenarios=("pitch",), workers=1)
+assert [r["controller"] for r in outcome.rows] == ["hold"]
+record_run(config, rrd=sys.argv[1])
+assert main(["run", "--controller", "hold", "--duration", "0.5"]) == 0
+print("paper plan", plan_hash(SweepRequest(RunConfig())))
+'''
+
+
+def test_adding_a_controller_is_its_module_and_its_entry(tmp_path):
+    """A copy of the package with one new module and one registry entry, and nothing else changed:
+    the new controller runs alone, in a batch, in a sweep, recorded and from the command line, and
+    the plan hash of a sweep that does not run it stays as it was."""
+    import shutil
+    import subprocess
+    import sys
+
+    from hover_twin.sweep import SweepRequest
+    from hover_twin.sweep.plan import plan_hash
+
+    root = Path(controllers.__file__).resolve().parents[2]
+    copy = tmp_path / "copy"
+    shutil.copytree(root / "hover_twin", copy / "hover_twin", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(root / "models", copy / "models")
+    (copy / "hover_twin" / "controllers" / "hold.py").write_text(HOLD_MODULE)
+    registry = copy / "hover_twin" / "controllers" / "__init__.py"
+    text = registry.read_text()
+    anchor = '    ControllerEntry("lqr", "lqr", ("lqr",), "Quanser\'s LQR", runs_on_rig=True),\n'
+    assert anchor in text
+    registry.write_text(text.replace(anchor, anchor + '    ControllerEntry("hold", "hold", (), "every motor at one voltage"),\n'))
+    env = {**os.environ, "PYTHONPATH": str(copy), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run([sys.executable, "-c", HOLD_CHECK, str(tmp_path / "hold.rrd")], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"paper plan {plan_hash(SweepRequest(RunConfig()))}" in proc.stdout
+    from test_rerun import Recording
+
+    r = Recording(tmp_path / "hold.rrd")
+    np.testing.assert_array_equal(r.values(controller_entity("hold"), "Scalars:scalars", 1)[:, 0], 3.5)
+    assert r.static_field(recording.META_PARAMETERS, "hold_V") == 3.5
