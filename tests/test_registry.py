@@ -269,3 +269,8 @@ def test_adding_a_controller_is_its_module_and_its_entry(tmp_path):
     r = Recording(tmp_path / "hold.rrd")
     np.testing.assert_array_equal(r.values(controller_entity("hold"), "Scalars:scalars", 1)[:, 0], 3.5)
     assert r.static_field(recording.META_PARAMETERS, "hold_V") == 3.5
+    # a KIND that another compiled controller has is refused at import, naming both
+    hold = copy / "hover_twin" / "controllers" / "hold.py"
+    hold.write_text(HOLD_MODULE.replace("KIND = 7", "KIND = 2"))
+    clash = subprocess.run([sys.executable, "-c", "import hover_twin.controllers.dispatch"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert clash.returncode != 0 and "share a KIND" in clash.stderr and "hold 2" in clash.stderr and "external 2" in clash.stderr

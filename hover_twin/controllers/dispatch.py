@@ -20,9 +20,11 @@ from . import external, modules
 # the unrolled tuple of compiled steps is typed with numba's first-class function types
 warnings.filterwarnings("ignore", message="First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning)
 
-STEPS = tuple((m.KIND, m.step) for m in (*modules(), external))
+_COMPILED = (*modules(), external)
+STEPS = tuple((m.KIND, m.step) for m in _COMPILED)
 if len({kind for kind, _ in STEPS}) != len(STEPS):
-    raise ImportError(f"hover_twin.controllers: two compiled controllers share a KIND ({[kind for kind, _ in STEPS]})")
+    _kinds = ", ".join(f"{m.__name__.rsplit('.', 1)[-1]} {m.KIND}" for m in _COMPILED)
+    raise ImportError(f"hover_twin.controllers: two compiled controllers share a KIND ({_kinds})")
 
 
 @njit(cache=True)
