@@ -22,14 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import select
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from hover_twin import controllers
+from hover_twin.realtime.packets import announced_port
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGETS = {"late_fraction": 0.001, "lateness_p99_us": 500.0, "latency_p99_us": 1000.0}
@@ -49,19 +48,6 @@ def command(*args: str) -> list[str]:
     return [sys.executable, "-m", "hover_twin", *args]
 
 
-def listening_port(proc: subprocess.Popen, timeout_s: float = 120.0) -> int:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
-        if ready:
-            line = proc.stderr.readline()
-            if "listening on" in line:
-                return int(line.split("listening on ")[1].split()[0].rsplit(":", 1)[1])
-            if line == "" and proc.poll() is not None:
-                break
-    raise RuntimeError("the server did not start listening")
-
-
 def measure(duration_s: float, controller: str, rt_priority: int | None) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     rt = ["--rt-priority", str(rt_priority)] if rt_priority else []
@@ -74,7 +60,7 @@ def measure(duration_s: float, controller: str, rt_priority: int | None) -> dict
         )  # fmt: skip
         drive = None
         try:
-            port = listening_port(server)
+            port = announced_port(server)
             drive = subprocess.Popen(
                 command("drive", "--controller", controller, "--server", f"127.0.0.1:{port}", *rt),
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,

@@ -304,21 +304,6 @@ def cli(*args):
     return subprocess.Popen([sys.executable, "-m", "hover_twin", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
-def listening_port(proc, timeout=90.0) -> int:
-    """The port of 'listening on HOST:PORT' on the server's stderr."""
-    end = time.monotonic() + timeout
-    line = ""
-    while time.monotonic() < end:
-        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
-        if ready:
-            line = proc.stderr.readline()
-            if "listening on" in line:
-                return int(line.split("listening on ")[1].split()[0].rsplit(":", 1)[1])
-            if line == "" and proc.poll() is not None:
-                break
-    raise AssertionError(f"no 'listening on' line; last: {line!r}, stdout: {proc.stdout.read() if proc.poll() is not None else ''}")
-
-
 def wait_line(proc, text, timeout=90.0) -> str:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -356,7 +341,7 @@ def test_serve_and_drive_on_the_command_line_reproduce_hover_twin_run(tmp_path):
                  "--csv", str(tmp_path / "serve.csv"), "--stats", str(tmp_path / "stats.json"), "--rrd", str(tmp_path / "serve.rrd"))  # fmt: skip
     drive = None
     try:
-        port = listening_port(server)
+        port = packets.announced_port(server, 90.0)
         drive = cli("drive", "--config", str(cfg), "--server", f"127.0.0.1:{port}")
         code, out, err = finish(drive)
         assert code == 0, err
@@ -390,7 +375,7 @@ def test_nan_voltages_end_the_run_as_a_controller_fault(tmp_path):
     server = cli("serve", "--config", str(write_config(tmp_path)), "--duration", "1", "--bind", "127.0.0.1:0",
                  "--budget-ms", "500", "--csv", str(tmp_path / "serve.csv"))  # fmt: skip
     try:
-        port = listening_port(server)
+        port = packets.announced_port(server, 90.0)
 
         def answer(client, k, t, counts):
             client.send(k, (math.nan, 3.0, 3.0, 3.0) if k == 7 else (3.0, 3.0, 3.0, 3.0))
@@ -411,7 +396,7 @@ def test_sigterm_ends_server_and_drive_within_5_s_with_the_outputs_written(tmp_p
                  "--rrd", str(tmp_path / "serve.rrd"), "--stats", str(tmp_path / "stats.json"))  # fmt: skip
     drive = None
     try:
-        port = listening_port(server)
+        port = packets.announced_port(server, 90.0)
         drive = cli("drive", "--config", str(cfg), "--server", f"127.0.0.1:{port}")
         wait_line(server, "running")
         time.sleep(1.0)  # a few hundred periods
@@ -436,7 +421,7 @@ def test_sigterm_ends_server_and_drive_within_5_s_with_the_outputs_written(tmp_p
 def test_sigterm_before_a_client_came(tmp_path):
     server = cli("serve", "--bind", "127.0.0.1:0", "--csv", str(tmp_path / "serve.csv"))
     try:
-        listening_port(server)
+        packets.announced_port(server, 90.0)
         server.send_signal(signal.SIGTERM)
         code, out, err = finish(server, timeout=10)
     finally:
@@ -506,7 +491,7 @@ def test_hil_measurement_is_the_sensors_quaternion_of_the_counts():
 def test_csv_to_standard_output_and_the_summary_to_standard_error(tmp_path):
     server = cli("serve", "--config", str(write_config(tmp_path)), "--duration", "0.1", "--bind", "127.0.0.1:0", "--budget-ms", "500", "--csv", "-")
     try:
-        port = listening_port(server)
+        port = packets.announced_port(server, 90.0)
         final = play(port, lambda client, k, t, counts: client.send(k, volts_of(k)))
         code, out, err = finish(server)
     finally:

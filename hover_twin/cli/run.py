@@ -11,8 +11,7 @@ from typing import Any
 
 from ..config import load_config
 from ..metrics import compute
-from ..files import WriteFailed
-from ..files import check_writable
+from ..files import WriteFailed, check_writable
 from ..output import CsvSink
 from .. import controllers
 from ..params import IDEAL_OVERRIDES, SCENARIOS, RunConfig

@@ -64,6 +64,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
     from ..core.status import physics_warning
     from ..realtime.outputs import OutputFailed, OutputProcess, OutputRefused, RunFeed
+    from ..realtime.packets import LISTENING
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..plant import cached_plant
     from .run import format_summary
@@ -96,7 +97,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                     raise UsageError(str(exc)) from None
             feed = RunFeed(config, server.signal_names, outputs)
             bound_host, bound_port = server.address
-            print(f"hover-twin serve: listening on {bound_host}:{bound_port} (UDP), waiting for a client", file=sys.stderr, flush=True)
+            print(f"{LISTENING} {bound_host}:{bound_port} (UDP), waiting for a client", file=sys.stderr, flush=True)
             if server.wait_for_peer(stop):
                 print(f"hover-twin serve: client {server.peer[0]}:{server.peer[1]}, running", file=sys.stderr, flush=True)
                 with realtime_priority(args.rt_priority):

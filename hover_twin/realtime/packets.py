@@ -13,7 +13,9 @@ whatever its period and voltages.
 
 from __future__ import annotations
 
+import select
 import struct
+import time
 from typing import NamedTuple
 
 from ..core.sensor import encoder_resolution
@@ -84,6 +86,25 @@ def unpack_command(data: bytes | bytearray | memoryview) -> tuple[int, tuple[flo
     if magic != COMMAND_MAGIC:
         return None
     return k, (v1, v2, v3, v4)
+
+
+LISTENING = "hover-twin serve: listening on"  # serve's line on stderr once bound: LISTENING HOST:PORT (UDP), ...
+
+
+def announced_port(proc, timeout_s: float = 120.0) -> int:
+    """The UDP port a ``hover-twin serve`` child process (``subprocess.Popen`` with its stderr a text
+    pipe) announces once its socket is bound (``--bind HOST:0`` picks a free one)."""
+    end = time.monotonic() + timeout_s
+    line = ""
+    while time.monotonic() < end:
+        ready, _, _ = select.select([proc.stderr], [], [], 0.5)
+        if ready:
+            line = proc.stderr.readline()
+            if line.startswith(LISTENING):
+                return int(line[len(LISTENING) :].split()[0].rsplit(":", 1)[1])
+            if line == "" and proc.poll() is not None:
+                break
+    raise RuntimeError(f"hover-twin serve announced no port within {timeout_s:g} s; its last line: {line!r}")
 
 
 def parse_address(text: str, flag: str, default_host: str = DEFAULT_HOST, default_port: int = DEFAULT_PORT) -> tuple[str, int]:

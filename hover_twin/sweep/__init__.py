@@ -54,7 +54,8 @@ from .runner import BATCH_MEMORY_BYTES, Progress, execute, run_unit, runs_per_ba
 from .plan import RunSpec, SweepRequest, initial_conditions, plan, plan_hash, sample_plant
 from ..files import OutputError, WriteFailed, check_writable
 from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
-from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
+from ..params import PAPER_ANGLES, PAPER_SCENARIOS
+from .settings import ICS_MODES, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
 from .summary import summarize
 from .vary import Axis, parse_vary
 from ..files import Writer
@@ -144,7 +145,6 @@ def run_sweep(
     rows = list(done)
 
     def on_rows(unit_rows: list[dict]) -> None:
-        nonlocal stream
         rows.extend(unit_rows)
         with interrupts_deferred():
             if stream is not None:

@@ -13,9 +13,9 @@ import numpy as np
 
 from .. import controllers
 from ..config import TABLES, ConfigError, to_toml
-from ..params import ControllerParams, ParameterError, PlantParams, RunConfig, ScenarioParams
+from ..params import PAPER_ANGLES, PAPER_SCENARIOS, ControllerParams, ParameterError, PlantParams, RunConfig, ScenarioParams
 from .vary import Axis, apply
-from .settings import ICS_MODES, PAPER_ANGLES, PAPER_SCENARIOS, SPREAD_KEYS, SweepSettings
+from .settings import ICS_MODES, SPREAD_KEYS, SweepSettings
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..config import ConfigError, check_table
-from ..params import PAPER_ANGLES, PAPER_SCENARIOS, ParameterError
+from ..params import ParameterError
 from .vary import inclusive_range
 
 SPREAD_KEYS = ("thrust_coef", "drag_coef", "voltage_const", "arm_length", "inertia", "rotor_inertia", "motor_time_constant")
