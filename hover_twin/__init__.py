@@ -13,25 +13,21 @@ and a name's heavy dependencies (numba and the compiled core, MuJoCo, Rerun, Sci
 gymnasium, Dask, matplotlib) load only with the name that needs them. ``HoverEnv`` and
 ``HoverVectorEnv`` need the optional extra ``env`` (gymnasium).
 
-``simulate``, ``identify`` and ``compare`` are functions here although modules of the same names
-exist (:mod:`hover_twin.simulate`, the subpackages :mod:`hover_twin.identify` and
-:mod:`hover_twin.compare`): importing one of those modules does not rebind the package's name to
-the module (:class:`_Package`), so ``hover_twin.simulate`` is the function whatever was imported
-before. The modules stay importable by their full names (``from hover_twin.identify import fit``).
+``identify`` and ``compare`` are the subpackages of those commands (``ht.identify.fit``,
+``ht.compare.predict``); their main functions are also here as :func:`identify_plant` and
+:func:`compare_log`.
 """
 
 from __future__ import annotations
 
-import importlib
-import sys
-import types
+from ._lazy import attach
 
 __version__ = "0.1.0"
 
 # name -> (module, attribute; None: the module itself)
 _API: dict[str, tuple[str, str | None]] = {
     # a run
-    "simulate": ("hover_twin.core.single", "simulate"),
+    "simulate": ("hover_twin.core.simulation", "simulate"),
     "run_batch": ("hover_twin.core.batch", "run_batch"),
     "SimResult": ("hover_twin.result", "SimResult"),
     "ExitStatus": ("hover_twin.result", "ExitStatus"),
@@ -70,42 +66,14 @@ _API: dict[str, tuple[str, str | None]] = {
     "FlightLog": ("hover_twin.logs", "FlightLog"),
     "read_log": ("hover_twin.logs", "read_log"),
     "read_quarc": ("hover_twin.logs", "read_quarc"),
-    "identify": ("hover_twin.identify", "identify"),
-    "compare": ("hover_twin.compare", "compare"),
+    "identify": ("hover_twin.identify", None),
+    "identify_plant": ("hover_twin.identify", "identify_plant"),
+    "compare": ("hover_twin.compare", None),
+    "compare_log": ("hover_twin.compare", "compare_log"),
     # your controller against the twin in real time
-    "hil": ("hover_twin.hil", None),
+    "hil": ("hover_twin.realtime.hil", None),
 }
 
 __all__ = list(_API)
 
-# package names that are also modules of the package: the import system's binding of the module
-# to the package (after its first import) is not made, the name stays the function
-_SHADOWED = frozenset(("simulate", "identify", "compare"))
-
-
-def __getattr__(name: str):
-    try:
-        module_name, attr = _API[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    module = importlib.import_module(module_name)
-    value = module if attr is None else getattr(module, attr)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
-
-class _Package(types.ModuleType):
-    """The package's module type: keeps ``simulate``, ``identify`` and ``compare`` the functions
-    when the modules of those names are imported."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in _SHADOWED and isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.{name}":
-            return  # the module stays in sys.modules; the name resolves to the function (__getattr__)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
+__getattr__, __dir__ = attach(__name__, _API)

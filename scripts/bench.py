@@ -29,9 +29,7 @@ The last line printed is one JSON object with every figure.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
-import multiprocessing
 import os
 import statistics
 import subprocess
@@ -45,44 +43,12 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hover_twin.params import ControllerParams, PolicyParams, RunConfig  # noqa: E402
-from hover_twin.core.binding import initial_quat  # noqa: E402
 from hover_twin.plant import cached_plant  # noqa: E402
-from hover_twin.simulate import simulate  # noqa: E402
+from hover_twin.core.simulation import simulate  # noqa: E402
+from bare_rate import bare_rate, parallel_bare_rate  # noqa: E402
 
 
 POLICY = ROOT / "scripts" / "policy" / "paper-scenarios.npz"  # the shipped learned policy
-
-
-def bare_rate(steps: int = 100_000, timers: bool = True) -> float:
-    """Python loop of single mj_step calls on the default compiled model; ``timers=False``: with
-    MuJoCo's stage timers off, as the twin's runs have them (mujoco_c.quiet_engine)."""
-    import contextlib
-
-    import mujoco
-
-    from hover_twin.core.mujoco_c import quiet_engine
-
-    config = RunConfig()
-    model = cached_plant(config.plant, config.rates).model
-    data = mujoco.MjData(model)
-    data.qpos[:4] = initial_quat(config)
-    data.ctrl[:4] = 100.0
-    if model.nu > 4:
-        data.ctrl[4:] = 10.0
-    step = mujoco.mj_step
-    with contextlib.nullcontext() if timers else quiet_engine():
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            step(model, data)
-        return steps / (time.perf_counter() - t0)
-
-
-def parallel_bare_rate(cores: int, steps: int = 200_000, timers: bool = True) -> float:
-    """Sum of the bare rates of ``cores`` processes stepping at the same time (the machine's ceiling
-    as it is now, with whatever else runs on it)."""
-    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    with ctx.Pool(cores) as pool:
-        return float(sum(pool.map(functools.partial(bare_rate, timers=timers), [steps] * cores)))
 
 
 def closed_rate(config: RunConfig) -> float:

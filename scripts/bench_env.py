@@ -7,7 +7,7 @@ Measured interleaved and repeated (the fastest of the repeats is the least distu
 shared machine), on the default configuration with a constant action (2 V on every motor), the
 agent's own cost left out:
   single   HoverEnv.step in a Python loop: physics steps / s (env steps x substeps) over the bare
-           rate of the same model (a Python loop of mj_step, scripts/bench.py's bare_rate);
+           rate of the same model (a Python loop of mj_step, scripts/bare_rate.py);
            target >= 0.5. Also through gymnasium.make's wrappers (order enforcing, env checker).
   vector   a HoverVectorEnv of --envs (64) environments: env steps / s x substeps over the bare
            rate of all cores (one bare loop per core, in as many processes, at once); target >= 0.7.
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 
-from bench import bare_rate, parallel_bare_rate  # noqa: E402
+from bare_rate import bare_rate, parallel_bare_rate  # noqa: E402
 
 ACTION_V = 2.0
 

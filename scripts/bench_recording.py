@@ -60,7 +60,7 @@ def measure_recording_overhead(
 def _overhead(config: RunConfig, repeats: int, folder) -> dict:
     from hover_twin.recording import record_run
     from hover_twin.plant import cached_plant
-    from hover_twin.simulate import simulate
+    from hover_twin.core.simulation import simulate
 
     cached_plant(config.plant, config.rates)
     simulate(config)  # warm up: model compile, lookup tables, imports

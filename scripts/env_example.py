@@ -33,7 +33,7 @@ def compiled_agent(config, name: str):
     ctl = make_controller(dataclasses.replace(config, controller=ControllerParams(name)))
     ctl.reset()
     width = 3 if ctl.output == OUTPUT_VIRTUAL else 4
-    return lambda obs: np.array(ctl.step(obs[0:4], obs[4:8])[:width])
+    return lambda obs: np.array(ctl.control(obs[0:4], obs[4:8])[:width])
 
 
 def episode(env, agent, seed: int) -> dict:

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A controller of your own against the twin in real time, through ``hover_twin.hil``.
+"""A controller of your own against the twin in real time, through ``hover_twin.realtime.hil``.
 
     hover-twin serve --duration 20 --csv served.csv      # one terminal (or another machine: --bind 0.0.0.0:18920)
     python scripts/hil_example.py --server 127.0.0.1:18920

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from hover_twin.metrics import compute  # noqa: E402
 from hover_twin.params import RunConfig  # noqa: E402
-from hover_twin.simulate import simulate  # noqa: E402
+from hover_twin.core.simulation import simulate  # noqa: E402
 
 
 def peak_rss_mb() -> float:

@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 from hover_twin.config import build_config  # noqa: E402
 from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
-from hover_twin.simulate import simulate  # noqa: E402
+from hover_twin.core.simulation import simulate  # noqa: E402
 
 CONTROLLERS = ("paper", "lqr", "policy")
 POLICY = ROOT / "scripts" / "policy" / "paper-scenarios.npz"

@@ -23,12 +23,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from hover_twin.compare import compare  # noqa: E402
+from hover_twin.compare import compare_log  # noqa: E402
 from hover_twin.compare.figure import write_figure  # noqa: E402
 from hover_twin.config import load_config  # noqa: E402
 from hover_twin.files import write_text  # noqa: E402
 from hover_twin.cli.identify import progress_bar  # noqa: E402
-from hover_twin.identify import AUTO, RIG_KEYS, identify  # noqa: E402
+from hover_twin.identify import AUTO, RIG_KEYS, identify_plant  # noqa: E402
 from hover_twin.identify.record import fitted_toml  # noqa: E402
 from hover_twin.identify.closed_loop import fit_closed_loop  # noqa: E402
 from hover_twin.identify.parameters import Parameterization  # noqa: E402
@@ -67,13 +67,13 @@ def main(argv=None) -> int:
         "| twin | part | roll | pitch | yaw |",
         "|---|---|---|---|---|",
     ]
-    default = compare(log, base, horizons_s=())
+    default = compare_log(log, base, horizons_s=())
     lines.append(row(f"default | whole log (0-{duration:g} s)", default.rms_deg()))
-    lines.append(row(f"default | {args.split:g}-{duration:g} s", compare(log, base, from_s=args.split, horizons_s=()).rms_deg(True)))
+    lines.append(row(f"default | {args.split:g}-{duration:g} s", compare_log(log, base, from_s=args.split, horizons_s=()).rms_deg(True)))
 
     # the keys: chosen by blocked cross-validation on the whole log (identify's default for a QUARC folder)
     t0 = time.perf_counter()
-    whole = identify(log, base, AUTO, progress=progress)
+    whole = identify_plant(log, base, AUTO, progress=progress)
     fit_whole_s = time.perf_counter() - t0
     selected = whole.result.parameterization
     fitted_whole = dataclasses.replace(base, plant=whole.result.plant)
@@ -87,12 +87,12 @@ def main(argv=None) -> int:
         fit = fit_closed_loop(log, base, p, fit_s=args.split)
         first[label] = (fit, time.perf_counter() - t1)
         twin = dataclasses.replace(base, plant=fit.plant)
-        c = compare(log, twin, from_s=args.split, horizons_s=() if label == "base keys" else (0.1, 0.5, 2.0))
-        lines.append(row(f"{label}, fitted on 0-{args.split:g} s | 0-{args.split:g} s (fitted)", compare(log.head(args.split), twin, horizons_s=()).rms_deg()))
+        c = compare_log(log, twin, from_s=args.split, horizons_s=() if label == "base keys" else (0.1, 0.5, 2.0))
+        lines.append(row(f"{label}, fitted on 0-{args.split:g} s | 0-{args.split:g} s (fitted)", compare_log(log.head(args.split), twin, horizons_s=()).rms_deg()))
         lines.append(row(f"{label}, fitted on 0-{args.split:g} s | **{args.split:g}-{duration:g} s (held out)**", c.rms_deg(True)))
         if label == "selected keys":
             held = c
-    lines.append(row(f"selected keys, fitted on 0-{duration:g} s | whole log (fitted)", compare(log, fitted_whole, horizons_s=()).rms_deg()))
+    lines.append(row(f"selected keys, fitted on 0-{duration:g} s | whole log (fitted)", compare_log(log, fitted_whole, horizons_s=()).rms_deg()))
     rig_zero, twin_zero = held.zero_voltage_fraction()
     lines += [
         "",

@@ -15,7 +15,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from hover_twin.params import RunConfig, ScenarioParams  # noqa: E402
-from hover_twin.simulate import simulate  # noqa: E402
+from hover_twin.core.simulation import simulate  # noqa: E402
 
 
 @functools.lru_cache(maxsize=64)

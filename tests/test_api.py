@@ -45,14 +45,17 @@ def test_every_public_name_resolves():
 
 def test_the_names_are_the_objects_of_their_modules():
     from hover_twin.config import load_config
-    from hover_twin.core.single import simulate
+    from hover_twin.core.simulation import simulate
     from hover_twin.params import RunConfig
     from hover_twin.sweep import run_sweep
 
+    from hover_twin.compare import compare_log
+    from hover_twin.identify import identify_plant
+
     assert hover_twin.simulate is simulate and hover_twin.RunConfig is RunConfig
     assert hover_twin.load_config is load_config and hover_twin.run_sweep is run_sweep
-    assert callable(hover_twin.identify) and callable(hover_twin.compare)
-    assert hover_twin.metrics.__name__ == "hover_twin.metrics" and hover_twin.hil.__name__ == "hover_twin.hil"
+    assert hover_twin.identify_plant is identify_plant and hover_twin.compare_log is compare_log
+    assert hover_twin.metrics.__name__ == "hover_twin.metrics" and hover_twin.realtime.hil.__name__ == "hover_twin.realtime.hil"
 
 
 def test_import_hover_twin_loads_nothing_heavy():
@@ -70,21 +73,26 @@ def test_a_name_loads_only_what_it_needs():
     assert not [m for m in run if m.startswith(("hover_twin.identify", "hover_twin.compare", "hover_twin.env", "hover_twin.sweep", "hover_twin.recording"))]
 
 
-def test_simulate_identify_and_compare_stay_the_functions_whatever_was_imported_first():
-    """Modules of these names exist; importing one before or after the name is used does not make
-    the package's name the module."""
+def test_a_subpackage_is_the_module_whatever_was_imported_first():
+    """``hover_twin.identify`` and ``hover_twin.compare`` are the subpackages, as ordinary Python has
+    them: ``import hover_twin.identify as m`` gives the module, and its names stay reachable through
+    the package after any order of imports."""
     code = """
 import types
-import hover_twin.simulate, hover_twin.identify, hover_twin.compare
+import hover_twin.identify as m
+assert isinstance(m, types.ModuleType) and m.__name__ == "hover_twin.identify", m
+import hover_twin.compare as hc
+assert isinstance(hc, types.ModuleType) and hc.__name__ == "hover_twin.compare", hc
 import hover_twin
-early = [isinstance(getattr(hover_twin, n), types.FunctionType) for n in ("simulate", "identify", "compare")]
+assert hover_twin.identify is m and hover_twin.compare is hc
+assert hover_twin.identify.fit is m.fit and callable(hover_twin.identify.identify_plant)
 from hover_twin.identify import fit
-from hover_twin.simulate import ClosedLoop
-import hover_twin.compare.report
-late = [isinstance(getattr(hover_twin, n), types.FunctionType) for n in ("simulate", "identify", "compare")]
-from hover_twin import simulate, identify
-assert early == late == [True] * 3, (early, late)
-assert simulate.__module__ == "hover_twin.core.single" and identify.__module__ == "hover_twin.identify"
+import hover_twin.compare.markdown
+assert hover_twin.compare.markdown.__name__ == "hover_twin.compare.markdown"
+from hover_twin import simulate, identify_plant, compare_log
+assert isinstance(simulate, types.FunctionType) and simulate.__module__ == "hover_twin.core.simulation"
+assert identify_plant is m.identify_plant and compare_log is hc.compare_log
+assert type(hover_twin) is types.ModuleType  # no module class of its own
 """
     modules_after(code)
 

@@ -10,7 +10,7 @@ from hover_twin.core.batch import BatchRun, group_key, run_batch
 from hover_twin.metrics import compute
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 
 def _cfg(scenario="pitch", initial=10.0, duration=3.0, **parts):

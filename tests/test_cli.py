@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hover_twin.cli import main
-from hover_twin.output import CSV_COLUMNS
+from hover_twin.run_csv import CSV_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -311,7 +311,7 @@ def test_a_short_runs_summary_says_which_figures_it_has_no_data_for():
     """A run that ends before 4 s has no tail figures: the summary says so instead of printing nan."""
     from hover_twin.cli.run import format_summary
     from hover_twin.params import RunConfig, ScenarioParams
-    from hover_twin.simulate import simulate
+    from hover_twin.core.simulation import simulate
 
     text = format_summary(simulate(RunConfig(scenario=ScenarioParams.preset("roll", duration=2.0))))
     assert "nan" not in text

@@ -9,7 +9,7 @@ import pytest
 from hover_twin.controllers.paper import PaperController
 from hover_twin.params import ParameterError, RateParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 
 def _with(config, **parts):
@@ -40,8 +40,8 @@ def test_compiled_loop_equals_the_period_by_period_loop_of_a_python_controller(c
     per-period function but the loop itself: the same rows, bit for bit."""
 
     class PythonStep(PaperController):
-        def step(self, q, qd):  # a Python override: the run takes the Python path
-            return super().step(q, qd)
+        def control(self, q, qd):  # a Python override: the run takes the Python path
+            return super().control(q, qd)
 
     compiled = simulate(config)
     python = simulate(config, controller=PythonStep(config.gains, config.estimates, config.rates.control_dt))
@@ -91,9 +91,9 @@ class CommandAfter(PaperController):
         super().reset()
         self.count = 0
 
-    def step(self, q, qd):
+    def control(self, q, qd):
         self.count += 1
-        out = super().step(q, qd)
+        out = super().control(q, qd)
         return out if self.count <= self.fault_period else self.bad_u + out[len(self.bad_u) :]
 
 
@@ -117,8 +117,8 @@ def test_non_finite_command_is_a_controller_fault_and_keeps_earlier_rows():
 class Negated(PaperController):
     """A flipped control sign."""
 
-    def step(self, q, qd):
-        out = super().step(q, qd)
+    def control(self, q, qd):
+        out = super().control(q, qd)
         return (-out[0], -out[1], -out[2]) + out[3:]
 
 
@@ -224,7 +224,7 @@ def test_mujoco_warning_is_a_physics_fault_named_after_the_warning(tmp_path, mon
     monkeypatch.chdir(tmp_path)
     config = dataclasses.replace(RunConfig().ideal(), scenario=ScenarioParams(duration=2.0))
     from hover_twin.plant import cached_plant
-    from hover_twin.simulate import ClosedLoop
+    from hover_twin.core.simulation import ClosedLoop
 
     plant = cached_plant(config.plant, config.rates)
     loop = ClosedLoop(config, plant, PaperController(config.gains, config.estimates, config.rates.control_dt))
@@ -260,7 +260,7 @@ def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error
     """The CI version of scripts/long_run.py (1 h: 21 s wall, 64 MB peak RSS, flat over the hour)."""
     from hover_twin.metrics import compute
     from hover_twin.plant import cached_plant
-    from hover_twin.simulate import ClosedLoop
+    from hover_twin.core.simulation import ClosedLoop
 
     config = _with(SHORT, scenario=dict(duration=120.0))
     norms, worst_late, table_rows = [], [], []
@@ -287,7 +287,7 @@ def test_streamed_long_run_has_bounded_memory_unit_quaternions_and_bounded_error
 
 
 def test_a_crash_leaves_no_half_file_and_keeps_an_existing_one(tmp_path):
-    from hover_twin.output import CsvSink
+    from hover_twin.run_csv import CsvSink
 
     target = tmp_path / "out.csv"
     target.write_text("earlier result\n")

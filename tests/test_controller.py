@@ -51,7 +51,7 @@ def _controller(filter_init="zero"):
 def test_first_command_is_law_30_with_zero_filter_state():
     ctl = _controller()
     q = quat.from_euler(0.1, 0.2, 0.3)
-    out = ctl.step(q, (1.0, 0.0, 0.0, 0.0))
+    out = ctl.control(q, (1.0, 0.0, 0.0, 0.0))
     gains, b_hat = Gains(), EstimateParams().input_gain
     e_v = np.array(q[1:])  # q_d = identity: e = q
     e_f = -2 * (np.array(gains.k) + np.array(gains.alpha)) * e_v  # p(0) = 0, eq. (19)
@@ -61,7 +61,7 @@ def test_first_command_is_law_30_with_zero_filter_state():
 
 def test_bumpless_start_has_zero_e_f():
     ctl = _controller("bumpless")
-    out = ctl.step(quat.from_euler(0.1, 0.2, 0.3), (1.0, 0.0, 0.0, 0.0))
+    out = ctl.control(quat.from_euler(0.1, 0.2, 0.3), (1.0, 0.0, 0.0, 0.0))
     ef = out[13:16]
     assert ef == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)
     assert out[:3] == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
@@ -95,11 +95,11 @@ def test_error_quaternion_matches_rotation_matrix_eq_9():
 def test_reset_restores_the_initial_state():
     ctl = _controller()
     q = quat.from_euler(0.1, 0.2, 0.3)
-    first = ctl.step(q, (1.0, 0.0, 0.0, 0.0))
+    first = ctl.control(q, (1.0, 0.0, 0.0, 0.0))
     for _ in range(10):
-        ctl.step(q, (1.0, 0.0, 0.0, 0.0))
+        ctl.control(q, (1.0, 0.0, 0.0, 0.0))
     ctl.reset()
-    assert ctl.step(q, (1.0, 0.0, 0.0, 0.0)) == first
+    assert ctl.control(q, (1.0, 0.0, 0.0, 0.0)) == first
 
 
 def test_constant_error_drives_filter_to_its_steady_state():
@@ -107,7 +107,7 @@ def test_constant_error_drives_filter_to_its_steady_state():
     ctl = _controller()
     q = quat.from_euler(0.05, 0.0, 0.0)
     for _ in range(int(20 / DT)):
-        out = ctl.step(q, (1.0, 0.0, 0.0, 0.0))
+        out = ctl.control(q, (1.0, 0.0, 0.0, 0.0))
     gains = Gains()
     a, b = filter_matrices(gains.k[0], gains.alpha[0])
     steady = -np.linalg.solve(a, b * q[1])

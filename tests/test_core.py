@@ -21,7 +21,7 @@ from hover_twin.metrics import compute
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.result import N_STATE_COLS, ExitStatus
 from hover_twin.plant import cached_plant
-from hover_twin.simulate import ClosedLoop, simulate
+from hover_twin.core.simulation import ClosedLoop, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -89,7 +89,7 @@ class PlainPaperLaw:
         self.p = [0.0, 0.0, 0.0]
         self.eta = [0.0, 0.0, 0.0]
 
-    def step(self, q_meas, q_des):
+    def control(self, q_meas, q_des):
         w, x, y, z = q_des
         e = _qmul((w, -x, -y, -z), tuple(q_meas))  # q_d^-1 (x) q (unit q_d)
         ev = e[1:]
@@ -336,7 +336,7 @@ SUBPROCESS = textwrap.dedent(
     import numpy as np
     from hover_twin.core.batch import run_batch
     from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
-    from hover_twin.simulate import simulate
+    from hover_twin.core.simulation import simulate
 
     out = sys.argv[1]
     for name in ("paper", "lqr"):

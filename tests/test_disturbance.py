@@ -15,7 +15,7 @@ from hover_twin.core.inputs import RunInputs
 from hover_twin.params import DisturbanceParams, FaultParams, ParameterError, RunConfig, ScenarioParams
 from hover_twin.result import FAULT_DELAY, FAULT_DROPOUT, FAULT_MOTOR, ExitStatus
 from hover_twin.plant import cached_plant
-from hover_twin.simulate import ClosedLoop, simulate
+from hover_twin.core.simulation import ClosedLoop, simulate
 from shims import GimbalSensor
 
 
@@ -32,7 +32,7 @@ class Off:
     def reset(self):
         pass
 
-    def step(self, q, qd):
+    def control(self, q, qd):
         return (0.0, 0.0, 0.0, 0.0)
 
 

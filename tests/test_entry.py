@@ -3,7 +3,7 @@
 Each refuses a wrong shape, dtype, layout (not C-contiguous), a read-only output and a wrong
 scalar with one ValueError naming the argument, before any compiled code runs; a call through it
 gives the direct call's numbers bit for bit. The arrays are the drivers' own (ClosedLoop's,
-BatchRun's, the replay's layouts of hover_twin.core.replay), with gusts and dropouts on so that
+BatchRun's, the replay's layouts of hover_twin.core.open_loop), with gusts and dropouts on so that
 no input is empty.
 """
 
@@ -24,7 +24,7 @@ from hover_twin.core.batch import BatchRun
 from hover_twin.core.mujoco_c import quiet_engine
 from hover_twin.params import DisturbanceParams, FaultParams, RunConfig, ScenarioParams
 from hover_twin.plant import cached_plant
-from hover_twin.simulate import ClosedLoop, simulate
+from hover_twin.core.simulation import ClosedLoop, simulate
 
 
 def noisy_config(duration: float = 0.5, **scenario) -> RunConfig:

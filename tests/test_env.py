@@ -15,17 +15,17 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import hover_twin.env  # noqa: F401  (registers HoverTwin-v0)
-import hover_twin.env.lanes
+import hover_twin.stepping.lanes
 from hover_twin.config import ConfigError, build_config
 from hover_twin.controllers import make_controller
 from hover_twin.core.actuator import eq6
 from hover_twin.env import EnvParams, HoverEnv, HoverVectorEnv
-from hover_twin.env.lanes import desired_quat_rate
+from hover_twin.stepping.lanes import desired_quat_rate
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.recording import VOLTAGE_REF
 from hover_twin.reference import desired_quat
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 RERUN_CLI = Path(sys.executable).parent / "rerun"  # the wrapper rerun-sdk installs beside python
 SHORT = RunConfig(scenario=ScenarioParams(duration=0.05))  # 25 periods
@@ -60,7 +60,7 @@ def drive(env: HoverEnv, policy, seed: int):
 def paper_virtual(config):
     ctl = make_controller(config)
     ctl.reset()
-    return lambda obs: np.array(ctl.step(obs[0:4], obs[4:8])[:3])
+    return lambda obs: np.array(ctl.control(obs[0:4], obs[4:8])[:3])
 
 
 def paper_voltages(config):
@@ -68,7 +68,7 @@ def paper_voltages(config):
     ctl.reset()
 
     def policy(obs):
-        u = ctl.step(obs[0:4], obs[4:8])
+        u = ctl.control(obs[0:4], obs[4:8])
         eq6(u[0], u[1], u[2], config.actuator.bias_voltage, v)
         return v.copy()
 
@@ -109,7 +109,7 @@ def test_paper_controller_through_the_env_reproduces_the_default_run_bit_for_bit
 @pytest.mark.parametrize("table", [True, False], ids=["reference-table", "reference-by-chunk"])
 def test_voltages_by_eq6_with_every_fault_and_stream_and_another_seed_reproduce_the_run(table, monkeypatch):
     if not table:  # as an episode too long for one table of the reference computes it
-        monkeypatch.setattr(hover_twin.env.lanes, "REFERENCE_TABLE_MAX_PERIODS", 0)
+        monkeypatch.setattr(hover_twin.stepping.lanes, "REFERENCE_TABLE_MAX_PERIODS", 0)
     result = simulate(FAULTY)
     assert result.status is ExitStatus.COMPLETED and result.raw[:, 27].astype(int).any()  # faults were active
     env = HoverEnv(dataclasses.replace(FAULTY, sensor=dataclasses.replace(FAULTY.sensor, seed=0)), action="voltage")
@@ -126,7 +126,7 @@ def test_lqr_voltages_through_the_env_reproduce_the_lqr_run():
     result = simulate(config)
     ctl = make_controller(config)
     ctl.reset()
-    infos, obs, *_ = drive(HoverEnv(config), lambda o: np.array(ctl.step(o[0:4], o[4:8])[:4]), seed=0)
+    infos, obs, *_ = drive(HoverEnv(config), lambda o: np.array(ctl.control(o[0:4], o[4:8])[:4]), seed=0)
     assert_same_as_run(infos, obs, result)
 
 

@@ -39,7 +39,7 @@ from hover_twin.core.batch import run_batch
 from hover_twin.params import DisturbanceParams, ParameterError, PlantParams, RateParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.plant import build_plant, gimbal_state
 from hover_twin.result import COL_QUAT, COL_VOLTAGE
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 FREE = dict(rotor_inertia=0.0, tilt_limit_deg=math.inf)  # the bare frame, no tilt limit
 INERTIA = np.array([0.0552, 0.0552, 0.110])  # kg m^2, PlantParams' default, written out

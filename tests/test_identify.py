@@ -20,12 +20,12 @@ from rerun.chunk import RrdReader
 from hover_twin import quat
 from hover_twin.cli import main
 from hover_twin.core import replay
-from hover_twin.identify import LOG_COLUMNS, identify
+from hover_twin.identify import LOG_COLUMNS, identify_plant
 from hover_twin.identify.rollout import Windows, expected_reading
-from hover_twin.output import CSV_COLUMNS, write_csv
+from hover_twin.run_csv import CSV_COLUMNS, write_csv
 from hover_twin.params import PlantParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.result import COL_QUAT, COL_VOLTAGE
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 B0, D0 = PlantParams().thrust_coef, PlantParams().drag_coef
 HIDDEN = [c for c in CSV_COLUMNS if c not in LOG_COLUMNS]  # the truth and everything derived from it
@@ -82,7 +82,7 @@ def check_round_trip(ident, truth: RunConfig, tolerance: float) -> None:
 def test_round_trip_without_noise_within_2_percent(tmp_path, fb, fd, scenario):
     base = base_config(noise=0.0, scenario=scenario)
     truth = twin_log(tmp_path / "log.csv", base, thrust_coef=B0 * fb, drag_coef=D0 * fd)
-    ident = identify(tmp_path / "log.csv", base)
+    ident = identify_plant(tmp_path / "log.csv", base)
     check_round_trip(ident, truth, 0.02)
     assert ident.result.evaluations < 300  # the fit's cost in replays (a count, not a time: the machine is shared)
     assert ident.result.rms_deg < 0.02  # encoder steps alone: 0.0439 deg / sqrt(12) = 0.0127 deg
@@ -95,7 +95,7 @@ def test_round_trip_without_noise_within_2_percent(tmp_path, fb, fd, scenario):
 def test_round_trip_with_the_papers_noise_within_5_percent(tmp_path, fb, fd, seed, scenario):
     base = base_config(noise=0.1, seed=seed, scenario=scenario)
     truth = twin_log(tmp_path / "log.csv", base, thrust_coef=B0 * fb, drag_coef=D0 * fd)
-    ident = identify(tmp_path / "log.csv", base)
+    ident = identify_plant(tmp_path / "log.csv", base)
     check_round_trip(ident, truth, 0.05)
     assert ident.result.evaluations < 300  # the fit's cost in replays (a count, not a time: the machine is shared)
 
@@ -103,7 +103,7 @@ def test_round_trip_with_the_papers_noise_within_5_percent(tmp_path, fb, fd, see
 def test_motor_time_constant_is_an_optional_key(tmp_path):
     base = base_config(noise=0.0, duration=10.0)
     truth = twin_log(tmp_path / "log.csv", base, thrust_coef=B0 * 1.15, motor_time_constant=0.03)
-    ident = identify(tmp_path / "log.csv", base, ("thrust_coef", "drag_coef", "motor_time_constant"))
+    ident = identify_plant(tmp_path / "log.csv", base, ("thrust_coef", "drag_coef", "motor_time_constant"))
     check_round_trip(ident, truth, 0.02)
 
 

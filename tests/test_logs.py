@@ -19,10 +19,10 @@ from scipy.io import loadmat, savemat
 
 from hover_twin.cli import main
 from hover_twin.logs import QUARC_FILES, FlightLog, LogError, read_log, read_quarc, read_reference, write_quarc
-from hover_twin.output import write_csv
+from hover_twin.run_csv import write_csv
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams, SensorParams
 from hover_twin.reference import desired_euler, square_wave
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 DT = 0.002
 # QUARC's file stems in the twin's rotor order (the mapping written out here, not taken from hover_twin.logs)

@@ -40,7 +40,7 @@ from hover_twin.controllers.lqr import P_K, LqrController
 from hover_twin.metrics import compute
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 SCENARIOS = ("pitch", "roll", "pitch-experiment", "roll-experiment")
 AXIS = {"roll": 0, "pitch": 1}

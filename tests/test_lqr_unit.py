@@ -400,7 +400,7 @@ def test_plain_python_protocol_returns_voltages_then_internals():
     state = ctl.initial_state()
     assert state.shape == (L.N_STATE,) and state.dtype == np.float64 and not state.any()
     assert ctl.initial_state() is not state
-    out = ctl.step(q_of(0.0, 0.02, 0.0), IDENTITY)
+    out = ctl.control(q_of(0.0, 0.02, 0.0), IDENTITY)
     assert len(out) == 4 + len(ctl.internal_names)
     assert out[2] < 2.0 < out[0]  # rotor 1 up, rotor 3 down against positive pitch
     assert out[4 + ctl.internal_names.index("pitch_meas_rad")] == pytest.approx(0.02)

@@ -16,7 +16,7 @@ from hover_twin.metrics import MAX_ERROR_FROM_S, RMS_ERROR_FROM_S, SETTLE_BAND_D
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import SimResult
 from hover_twin.plant import cached_plant
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 from hover_twin.sweep.rows import TAIL_FRACTION, RowMetrics
 
 

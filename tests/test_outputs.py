@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hover_twin.output import CSV_COLUMNS
+from hover_twin.run_csv import CSV_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -23,7 +23,7 @@ from hover_twin.controllers.policy import PolicyController
 from hover_twin.core.batch import run_batch
 from hover_twin.metrics import compute
 from hover_twin.params import ControllerParams, ParameterError, PolicyParams, RunConfig, ScenarioParams
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 from hover_twin.sweep import SweepSettings, run_sweep
 from hover_twin.sweep.vary import Axis
 
@@ -76,7 +76,7 @@ def test_the_compiled_mlp_is_the_numpy_forward_pass_of_the_same_weights(tmp_path
         q /= np.linalg.norm(q)
         qd = rng.normal(size=4) * [1.0, 0.1, 0.1, 0.1] + [3.0, 0, 0, 0]
         qd /= np.linalg.norm(qd)
-        out = np.array(ctl.step(q, qd))
+        out = np.array(ctl.control(q, qd))
         width = 3 if action == "virtual" else 4
         cmd, feats, a = out[:width], out[width : width + 6], out[width + 6 :]
         if k % hold == 0:
@@ -102,8 +102,8 @@ def test_the_features_are_the_error_vector_of_the_paper_law_and_its_filtered_rat
         angle = 0.1 * math.sin(0.2 * k)
         q = np.array([math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0])
         qd = np.array([1.0, 0.0, 0.0, 0.0])
-        feats = np.array(ctl.step(q, qd)[3:9])
-        ev = np.array(paper.step(q, qd)[3:6])  # the paper law's e_v of the same samples
+        feats = np.array(ctl.control(q, qd)[3:9])
+        ev = np.array(paper.control(q, qd)[3:6])  # the paper law's e_v of the same samples
         np.testing.assert_array_equal(feats[:3], ev)
         if state is None:
             state = np.array([[e, 0.0] for e in ev])
@@ -148,7 +148,7 @@ def test_a_policy_through_the_env_reproduces_its_run(tmp_path, action):
     ctl = make_controller(config)
     ctl.reset()
     width = 3 if action == "virtual" else 4
-    infos, obs, *_ = drive(HoverEnv(config, action=action), lambda o: np.array(ctl.step(o[0:4], o[4:8])[:width]), seed=0)
+    infos, obs, *_ = drive(HoverEnv(config, action=action), lambda o: np.array(ctl.control(o[0:4], o[4:8])[:width]), seed=0)
     assert_same_as_run(infos, obs, result)
 
 

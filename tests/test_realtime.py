@@ -29,7 +29,7 @@ from hover_twin.realtime.client import Client, Driver
 from hover_twin.realtime.server import Server, StopFlag, open_socket
 from hover_twin.result import COL_VOLTAGE, N_STATE_COLS, ExitStatus
 from hover_twin.plant import cached_plant
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 # the layout as the documentation (docs/realtime.md) gives it, written here from the text, not taken from the package

@@ -43,7 +43,7 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from hover_twin.params import RateParams, RunConfig, ScenarioParams
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 BOUND_DEG = 0.05  # attitude error angle between reference and twin over the whole run
 AXIS_NAMES = ("roll", "pitch", "yaw")
@@ -171,7 +171,7 @@ class ReferenceController:
         self.ad, self.bd, _, _ = filter_zoh(self.k, self.alpha, config.rates.control_dt)
         self.x = np.zeros(6)
 
-    def step(self, q, q_des):
+    def control(self, q, q_des):
         e = error_quat(q, q_des)
         e_v = e[1:]
         e_f = self.x[:3] - 2.0 * (self.k + self.alpha) * e_v  # eq. (19), state before the update
@@ -221,7 +221,7 @@ def reference_simulation(config: RunConfig) -> ReferenceRun:
     for k in range(n):
         t = k * dt
         q = y[:4]
-        u, e_f, e_s = ctl.step(q, desired_quat_ref(config.scenario, t))
+        u, e_f, e_s = ctl.control(q, desired_quat_ref(config.scenario, t))
         volt = voltage_map(u, config.actuator.bias_voltage)
         tau = rotor_torque(volt, plant.thrust_coef, plant.drag_coef, plant.voltage_const, plant.arm_length)
         out.quat_wxyz[k], out.voltage_V[k], out.u[k], out.e_f[k], out.e_s[k] = q, volt, u, e_f, e_s
@@ -336,7 +336,7 @@ def test_controller_replay_on_twin_trajectory(scenario, configs, twins):
     e_f = np.empty((twin.n, 3))
     volt = np.empty((twin.n, 4))
     for k in range(twin.n):
-        u[k], e_f[k], _ = ctl.step(twin.quat_wxyz[k], desired_quat_ref(config.scenario, twin.time_s[k]))
+        u[k], e_f[k], _ = ctl.control(twin.quat_wxyz[k], desired_quat_ref(config.scenario, twin.time_s[k]))
         volt[k] = voltage_map(u[k], config.actuator.bias_voltage)
     scale_u = np.abs(u).max()
     assert np.abs(twin.u - u).max() < 1e-9 * scale_u

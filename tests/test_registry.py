@@ -23,7 +23,7 @@ from hover_twin.metrics import compute
 from hover_twin.recording.layout import controller_entity
 from hover_twin.params import ControllerParams, ParameterError, PolicyParams, RunConfig, ScenarioParams
 from hover_twin.result import COL_CONTROLLER, ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 from hover_twin.sweep import SweepSettings, run_sweep
 
 PACKAGE = Path(controllers.__file__).resolve().parents[1]
@@ -52,7 +52,7 @@ def test_the_registry_is_what_the_config_the_command_line_and_the_dispatch_accep
         sub = parser._subparsers._group_actions[0].choices[command]
         (action,) = [a for a in sub._actions if "--controller" in a.option_strings]
         assert tuple(action.choices) == controllers.NAMES, command
-    kinds = [kind for kind, _ in dispatch.STEPS]
+    kinds = [kind for kind, _ in dispatch.CONTROLS]
     assert kinds == [m.KIND for m in controllers.modules()] + [dispatch.external.KIND]
     assert len(set(kinds)) == len(kinds)
 
@@ -182,7 +182,7 @@ SIGNAL_GROUPS = (SignalGroup("hold", "Held voltage", ("hold_V",), "V"),)
 
 
 @njit(cache=True)
-def step(params, state, q_meas, q_des, cmd, internals):
+def control(params, state, q_meas, q_des, cmd, internals):
     for i in range(4):
         cmd[i] = params[0]
     internals[0] = params[0]
@@ -226,7 +226,7 @@ from hover_twin.cli import main
 from hover_twin.core.batch import run_batch
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.recording import record_run
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 from hover_twin.sweep import SweepRequest, run_sweep
 from hover_twin.sweep.plan import plan_hash
 

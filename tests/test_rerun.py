@@ -26,7 +26,7 @@ from hover_twin.params import DisturbanceParams, RunConfig, ScenarioParams
 from hover_twin.plant import ROTOR_SPIN_SIGNS
 from hover_twin.recording import transport
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 RERUN_CLI = Path(sys.executable).parent / "rerun"  # the wrapper rerun-sdk installs beside python

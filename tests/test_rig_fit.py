@@ -11,9 +11,9 @@ import pytest
 
 from hover_twin.cli import main
 from hover_twin.config import build_config
-from hover_twin.identify import LogError, identify
+from hover_twin.identify import LogError, identify_plant
 from hover_twin.logs import FlightLog, read_log, write_quarc
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 SCENARIO = {"name": "square", "duration": 6.0, "square_period_s": [4.0, 3.0, 6.0], "square_phase_s": [2.0, 1.5, 3.0]}
 HIDDEN_RIG = dict(joint_friction=(0.05, 0.02, 0.012), motor_time_constant=0.035, thrust_coef=3.0e-6)
@@ -48,7 +48,7 @@ def hidden_rig(tmp_path_factory):
 
 def test_closed_loop_fit_of_a_quarc_folder_recovers_friction_lag_and_gain(hidden_rig):
     folder, truth = hidden_rig
-    ident = identify(folder, base_config())  # a QUARC folder: closed loop, the rig's keys
+    ident = identify_plant(folder, base_config())  # a QUARC folder: closed loop, the rig's keys
     assert ident.result.method == "closed-loop"
     assert ident.result.names == ("thrust_coef", "motor_time_constant", "joint_friction[0]", "joint_friction[1]", "joint_friction[2]")
     covered(ident, truth.plant, 0.05)
@@ -59,7 +59,7 @@ def test_closed_loop_fit_of_a_quarc_folder_recovers_friction_lag_and_gain(hidden
 def test_closed_loop_fit_recovers_an_imbalance_and_the_thrust_curve(tmp_path):
     truth = dict(com_offset=(0.0008, -0.0012, 0.0), thrust_linear_V=3.0, thrust_coef=3.4e-6)
     folder, config = rig_log(tmp_path / "quarc", truth)
-    ident = identify(folder, base_config(), ("thrust_coef", "com_offset", "thrust_linear_V"))
+    ident = identify_plant(folder, base_config(), ("thrust_coef", "com_offset", "thrust_linear_V"))
     r = ident.result
     lo, hi = r.interval
     values = r.parameterization.values(config.plant)
@@ -73,14 +73,14 @@ def test_a_key_the_log_does_not_move_is_refused_by_name(tmp_path):
     """Only roll moves: pitch's and yaw's friction hold frames that nothing pushes."""
     folder, _ = rig_log(tmp_path / "quarc", HIDDEN_RIG, square_amplitude_deg=[4.0, 0.0, 0.0], duration=3.0)
     with pytest.raises(LogError, match=r"no excitation of .*joint_friction\[1\]"):
-        identify(folder, base_config(duration=3.0), ("thrust_coef", "joint_friction"))
+        identify_plant(folder, base_config(duration=3.0), ("thrust_coef", "joint_friction"))
 
 
 def test_compare_of_a_twins_own_log_with_its_own_config_is_exact(hidden_rig):
-    from hover_twin.compare import compare
+    from hover_twin.compare import compare_log
 
     folder, truth = hidden_rig
-    c = compare(read_log(folder), truth, controller="lqr", from_s=2.5)
+    c = compare_log(read_log(folder), truth, controller="lqr", from_s=2.5)
     assert c.twin.status.value == "completed"
     assert c.rms_deg().max() < 1e-6 and c.rms_deg(True).max() < 1e-6
     assert c.controller_rms_V().max() < 1e-9
@@ -90,13 +90,13 @@ def test_compare_of_a_twins_own_log_with_its_own_config_is_exact(hidden_rig):
 
 
 def test_compare_finds_the_default_twin_off_and_the_wrong_controller_out(hidden_rig):
-    from hover_twin.compare import compare
+    from hover_twin.compare import compare_log
 
     folder, truth = hidden_rig
-    c = compare(read_log(folder), base_config(), controller="lqr")
+    c = compare_log(read_log(folder), base_config(), controller="lqr")
     assert c.rms_deg().max() > 0.3  # the default twin has no friction
     wrong = dataclasses.replace(truth, lqr=dataclasses.replace(truth.lqr, q_diag=(500.0, 350.0, 350.0, 20.0, 20.0, 20.0)))
-    assert compare(read_log(folder), wrong, controller="lqr", horizons_s=()).controller_rms_V().max() > 0.3
+    assert compare_log(read_log(folder), wrong, controller="lqr", horizons_s=()).controller_rms_V().max() > 0.3
 
 
 def test_identify_then_compare_from_the_command_line(hidden_rig, tmp_path, capsys):
@@ -152,7 +152,7 @@ def test_open_loop_fit_of_a_twins_log_recovers_an_imbalance_and_the_thrust_curve
     config = dataclasses.replace(base, plant=dataclasses.replace(base.plant, **truth))
     r = simulate(config)
     log = FlightLog(Path("twin.csv"), r.time_s, r.voltage_V, r.euler_meas_deg, r.euler_des_deg, "csv")
-    ident = identify(log, base, ("thrust_coef", "com_offset", "thrust_linear_V"))
+    ident = identify_plant(log, base, ("thrust_coef", "com_offset", "thrust_linear_V"))
     res = ident.result
     assert res.method == "open-loop"
     lo, hi = res.interval

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from hover_twin.core import binding, loop
-from hover_twin.identify import identify
+from hover_twin.identify import identify_plant
 from hover_twin.params import DisturbanceParams, ParameterError, PlantParams, RunConfig
 from hover_twin.plant import ROTOR_DIRECTIONS, ROTOR_YAW_SIGNS, build_plant
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 from test_rig_fit import base_config, rig_log
 
@@ -263,7 +263,7 @@ def test_closed_loop_fit_of_a_quarc_folder_brings_the_hidden_key_back(tmp_path, 
     folder, config = rig_log(tmp_path / "quarc", truth)
     base = base_config()
     given = {k: v for k, v in truth.items() if k not in keys}  # the keys not fitted at their truth
-    ident = identify(folder, dataclasses.replace(base, plant=dataclasses.replace(base.plant, **given)), keys)
+    ident = identify_plant(folder, dataclasses.replace(base, plant=dataclasses.replace(base.plant, **given)), keys)
     r = ident.result
     assert r.method == "closed-loop"
     lo, hi = r.interval

@@ -24,7 +24,7 @@ from hover_twin.core.actuator import effective_voltage, effective_voltages
 from hover_twin.core.batch import group_key, run_batch
 from hover_twin.params import IDEAL_OVERRIDES, ParameterError, PlantParams, RateParams, RunConfig, ScenarioParams
 from hover_twin.plant import build_plant
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 RATES = RateParams()
 DT = RATES.physics_dt

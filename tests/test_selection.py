@@ -11,12 +11,12 @@ import pytest
 
 from hover_twin.cli import main
 from hover_twin.config import build_config
-from hover_twin.identify import AUTO, identify
+from hover_twin.identify import AUTO, identify_plant
 from hover_twin.identify.parameters import Parameterization
 from hover_twin.identify.selection import Candidate, Fold, parts, select
 from hover_twin.logs import FlightLog, read_log, write_quarc
 from hover_twin.params import PlantParams
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 # three parts: all axes step at 0 s, pitch reverses at 1.2 s, roll at 2.4 s (square waves, as Quanser's lab runs them)
 SCENARIO = {"name": "square", "duration": 3.6, "square_period_s": [6.0, 4.0, 18.0], "square_phase_s": [2.4, 1.2, 9.0]}
@@ -73,7 +73,7 @@ def test_auto_refuses_a_log_without_parts_to_hold_out(tmp_path):
 
     log, _ = twin_log(tmp_path / "q", RIG, duration=2.5, square_phase_s=[9.0, 9.0, 9.0])  # one step at 0 s, then nothing
     with pytest.raises(LogError, match="no part to hold out"):
-        identify(log, base_config(duration=2.5), AUTO)
+        identify_plant(log, base_config(duration=2.5), AUTO)
 
 
 def test_fixed_components_stay_at_the_base_value():

@@ -104,7 +104,7 @@ def test_the_compiled_env_side_imports_without_gymnasium():
     code = """
 import sys
 sys.modules["gymnasium"] = None  # import gymnasium raises ImportError
-import hover_twin.env.lanes, hover_twin.env.observation, hover_twin.env.step, hover_twin.realtime.server
+import hover_twin.stepping.lanes, hover_twin.stepping.observation, hover_twin.stepping.period, hover_twin.realtime.server
 import hover_twin.env
 for name in ("HoverEnv", "HoverVectorEnv"):
     try:
@@ -162,7 +162,7 @@ def test_a_function_level_import_is_of_what_a_plain_run_never_loads():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600, check=True).stdout
     loaded = set(out.split("MODULES")[-1].split())
-    assert {"hover_twin.simulate", "numba", "mujoco"} <= loaded
+    assert {"hover_twin.core.simulation", "numba", "mujoco"} <= loaded
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE).as_posix()

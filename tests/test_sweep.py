@@ -15,7 +15,7 @@ from hover_twin.config import ConfigError, build_config
 from hover_twin.metrics import compute
 from hover_twin.files import OutputError
 from hover_twin.params import RunConfig
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 from hover_twin import sweep as sw
 from hover_twin.sweep import (
     SweepRequest,

@@ -15,7 +15,7 @@ from hover_twin.controllers.paper import PaperController
 from hover_twin.metrics import compute
 from hover_twin.params import RunConfig, ScenarioParams
 from hover_twin.result import ExitStatus
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 # scenario, initial deg: (max err t>=4 measured, bound), (rms t>=10 measured, bound)
 BOUNDS = {
@@ -95,8 +95,8 @@ def test_bounds_catch_a_10x_gain_error(factor):
 
 def test_bounds_catch_a_flipped_control_sign():
     class Flipped(PaperController):
-        def step(self, q, qd):
-            out = super().step(q, qd)
+        def control(self, q, qd):
+            out = super().control(q, qd)
             return (-out[0], -out[1], -out[2]) + out[3:]
 
     config = _scaled_gain(1.0)

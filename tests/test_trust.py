@@ -17,7 +17,7 @@ from hover_twin.cli import main
 from hover_twin.config import ConfigError, build_config, load_config
 from hover_twin.fit_table import FitTable, FitTableError, check_fit, fit_toml, read_fit
 from hover_twin.logs import FlightLog, write_quarc
-from hover_twin.simulate import simulate
+from hover_twin.core.simulation import simulate
 
 SQUARE = {"name": "square", "duration": 3.0, "square_period_s": [2.0, 1.5, 3.0], "square_phase_s": [1.0, 0.75, 1.5]}
 TRUTH = dict(joint_friction=(0.03, 0.02, 0.012), motor_time_constant=0.03, thrust_coef=3.0e-6)
@@ -234,10 +234,10 @@ def test_the_closed_loop_intervals_scale_with_the_residual_and_use_the_t_quantil
     np.testing.assert_allclose(classic3, 3 * classic, rtol=1e-10)
     np.testing.assert_allclose(cluster3, 3 * cluster, rtol=1e-10)
     assert blocks == 2
-    from hover_twin.identify import identify
+    from hover_twin.identify import identify_plant
 
     folder, out, _ = fitted
-    ident = identify(folder, load_config(out), ("thrust_coef",), fit_s=2.0)
+    ident = identify_plant(folder, load_config(out), ("thrust_coef",), fit_s=2.0)
     res = ident.result
     assert res.dof == 1
     np.testing.assert_allclose(res.half_width / res.std_error, 12.706204736174698, rtol=1e-9)
@@ -246,8 +246,8 @@ def test_the_closed_loop_intervals_scale_with_the_residual_and_use_the_t_quantil
 def test_compares_held_out_part_is_the_rows_from_from_on(fitted):
     """The closed loop's held-out RMS and the open-loop windows' held-out count and RMS, against a
     computation of the rows at and after --from written out here."""
-    from hover_twin.compare import compare
-    from hover_twin.compare.replay import axis_difference
+    from hover_twin.compare import compare_log
+    from hover_twin.compare.comparison import axis_difference
     from hover_twin.identify.rollout import Windows
     from hover_twin.logs import read_log
 
@@ -255,7 +255,7 @@ def test_compares_held_out_part_is_the_rows_from_from_on(fitted):
     log = read_log(folder)
     other = config(duration=6.0)  # the default friction: not the hidden twin, so the difference is not 0
     other = dataclasses.replace(other, plant=dataclasses.replace(other.plant, joint_friction=(0.0, 0.0, 0.0)))
-    c = compare(log, other, controller="lqr", from_s=1.0, horizons_s=(0.5,))
+    c = compare_log(log, other, controller="lqr", from_s=1.0, horizons_s=(0.5,))
     n = c.difference_deg.shape[0]
     t = log.time_s[:n] - log.time_s[0]
     d = axis_difference(c.twin.euler_meas_deg[:n], log.angles_deg[:n])
@@ -278,8 +278,8 @@ def test_a_suggested_experiment_is_safe_and_determines_what_the_first_log_did_no
     suggestion stays within the lab's limits, predicts d's interval, and the round trip (its run on the
     hidden twin, both logs fitted together) gives intervals within a factor 2 of the predicted ones,
     covering the truth."""
-    from hover_twin.compare.replay import replay_config
-    from hover_twin.identify import identify
+    from hover_twin.compare.comparison import replay_config
+    from hover_twin.identify import identify_plant
     from hover_twin.identify.design import LIMITS_DEG, MAX_DURATION_S, MAX_SATURATED_S, Candidate, suggest, write_reference
     scenario = {**SQUARE, "square_amplitude_deg": [2.0, 0.0, 0.0], "square_period_s": [4.0, 3.0, 6.0], "square_phase_s": [2.0, 1.5, 3.0]}
     base = build_config({"scenario": scenario, "controller": {"name": "lqr"}, "sensor": {"noise": 0.0}})
@@ -287,7 +287,7 @@ def test_a_suggested_experiment_is_safe_and_determines_what_the_first_log_did_no
     r = simulate(hidden)
     first = tmp_path / "first"
     write_quarc(first, FlightLog(first, r.time_s, r.voltage_V, r.euler_meas_deg, r.euler_des_deg, "quarc"))
-    ident = identify(first, base, ("thrust_coef", "drag_coef"), undetermined="drop")
+    ident = identify_plant(first, base, ("thrust_coef", "drag_coef"), undetermined="drop")
     assert ident.result.names == ("thrust_coef",) and ident.undetermined == ("drag_coef",)
     pool = (
         Candidate("roll", (6.0, 0.0, 0.0), (3.0,) * 3, (0.75,) * 3, 6.0),
@@ -306,7 +306,7 @@ def test_a_suggested_experiment_is_safe_and_determines_what_the_first_log_did_no
     run = simulate(replay_config(hidden, stub))  # the hidden twin runs the suggested reference from rest
     second = tmp_path / "second"
     write_quarc(second, FlightLog(second, run.time_s, run.voltage_V, run.euler_meas_deg, run.euler_des_deg, "quarc"))
-    both = identify(first, base, ("thrust_coef", "drag_coef"), also=(second,)).result
+    both = identify_plant(first, base, ("thrust_coef", "drag_coef"), also=(second,)).result
     truth = both.parameterization.values(hidden.plant)
     lo, hi = both.interval
     for i, name in enumerate(both.names):

@@ -56,8 +56,8 @@ def register(sub) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from ..compare import DEFAULT_HORIZONS_S, compare
-    from ..compare.report import format_report, summary_lines
+    from ..compare import DEFAULT_HORIZONS_S, compare_log
+    from ..compare.markdown import format_report, summary_lines
     from ..files import check_distinct, check_figure_format, check_writable, write_text
     from ..logs import LogError, read_log
 
@@ -108,11 +108,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
                     f"({(log.n - lead) * log.dt:g} s)"
                 )
         with terminate_as_interrupt():
-            result = compare(log, config, controller=controller, from_s=args.from_s, horizons_s=horizons)
+            result = compare_log(log, config, controller=controller, from_s=args.from_s, horizons_s=horizons)
             banded = None
             if fit is not None:
                 from ..band import BandError
-                from ..compare.band import compare_band
+                from ..compare.coverage import compare_band
 
                 try:
                     banded = compare_band(result, fit, args.band, args.seed)
@@ -128,16 +128,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAULT
-    from ..compare.replay import CONTROLLER_MISMATCH_V
+    from ..compare.comparison import CONTROLLER_MISMATCH_V
 
     if result.controller_rms_V().max() > CONTROLLER_MISMATCH_V:
-        from ..compare.replay import controller_warning
+        from ..compare.comparison import controller_warning
 
         print(f"hover-twin: {controller_warning(result.config, log)}", file=sys.stderr)
     label = str(args.config) if args.config is not None else "the default twin"
     report = format_report(result, label)
     if banded is not None:
-        from ..compare.band import format_band
+        from ..compare.coverage import format_band
 
         report += format_band(banded)
     if figure is not None and args.out is not None:
@@ -160,7 +160,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             write_json(args.json, report_dict(result, banded))
     print("\n".join(summary_lines(result)))
     if banded is not None:
-        from ..compare.band import band_summary_lines
+        from ..compare.coverage import band_summary_lines
 
         print("\n".join(band_summary_lines(banded)))
     for path in (args.out, figure, args.rrd, args.json):

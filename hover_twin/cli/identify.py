@@ -74,14 +74,14 @@ def cmd_identify(args: argparse.Namespace) -> int:
         FitKeyError,
         LogError,
         format_report,
-        identify,
+        identify_plant,
         default_keys,
         default_method,
         parse_keys,
         read_log,
     )
     from ..identify.record import fitted_toml
-    from ..identify.report import check_round_trip
+    from ..identify.identification import check_round_trip
 
     try:
         log, *others = (read_log(path) for path in args.log)
@@ -127,7 +127,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
             f"--window: expected at least {MIN_WINDOW_S:g} s (six start numbers per window are fitted), got {window:g}"
         )
     if method == "closed-loop" and log.desired_deg is not None:
-        from ..compare.replay import controller_warning, replay_config
+        from ..compare.comparison import controller_warning, replay_config
 
         warning = controller_warning(replay_config(config, log), log)
         if warning is not None:  # the fit would bend the plant to make up for the wrong controller
@@ -135,7 +135,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     with terminate_as_interrupt():
         try:
             # a key the log leaves open is dropped and listed: the [fit] table's undetermined, drawn from its prior by a band
-            ident = identify(
+            ident = identify_plant(
                 log, config, keys, method=method, window_s=window, fit_s=args.until or math.inf, also=tuple(others),
                 undetermined="drop", progress=progress_bar() if auto else None,
             )

@@ -15,7 +15,7 @@ import numpy as np
 from ..config import ConfigError, load_config
 from ..metrics import compute
 from ..files import WriteFailed, Writer, check_writable
-from ..output import CSV_COLUMNS, CsvSink, csv_table
+from ..run_csv import CSV_COLUMNS, CsvSink, csv_table
 from .. import controllers
 from ..params import IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
@@ -135,7 +135,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     from ..plant import DEFAULT_MODEL
     from ..plant import cached_plant
-    from ..simulate import simulate
+    from ..core.simulation import simulate
 
     model_path = args.model if args.model is not None else DEFAULT_MODEL
     plant = cached_plant(config.plant, config.rates, model_path)  # a model problem is bad input: before running

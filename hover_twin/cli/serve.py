@@ -68,7 +68,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.rt_priority is not None and args.rt_priority > 99:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
     from ..core.status import physics_warning
-    from ..realtime.outputs import OutputFailed, OutputProcess, OutputRefused, RunFeed
+    from ..realtime.output_process import OutputFailed, OutputProcess, OutputRefused, RunFeed
     from ..realtime.packets import LISTENING
     from ..realtime.server import Server, StopFlag, open_socket, realtime_priority
     from ..plant import cached_plant

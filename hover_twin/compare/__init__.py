@@ -17,6 +17,6 @@ It reports; it does not judge.
 from __future__ import annotations
 
 from .prediction import DEFAULT_HORIZONS_S, Prediction, predict
-from .replay import Comparison, compare, replay_config
+from .comparison import Comparison, compare_log, replay_config
 
-__all__ = ["DEFAULT_HORIZONS_S", "Comparison", "Prediction", "compare", "predict", "replay_config"]
+__all__ = ["DEFAULT_HORIZONS_S", "Comparison", "Prediction", "compare_log", "predict", "replay_config"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 from ..files import save_figure
-from .replay import AXES, Comparison
+from .comparison import AXES, Comparison
 
 RIG_COLOR, TWIN_COLOR, REFERENCE_COLOR = "#1f5fbf", "#e0601a", "#444444"
 

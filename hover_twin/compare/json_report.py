@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from .band import band_dict
-from .replay import AXES, Comparison
+from .coverage import band_dict
+from .comparison import AXES, Comparison
 
 SCHEMA = 1
 
@@ -18,7 +18,7 @@ def _axes(values) -> dict:
 
 def report_dict(c: Comparison, band=None) -> dict:
     """The comparison (closed loop per part, open-loop horizons, controller check) and, given a
-    :class:`~hover_twin.compare.band.BandComparison`, its band."""
+    :class:`~hover_twin.compare.coverage.BandComparison`, its band."""
     n = c.difference_deg.shape[0]
     end = n * c.config.rates.control_dt
     parts = [{"name": "whole log", "from_s": 0.0, "to_s": end, "rms_deg": _axes(c.rms_deg()), "max_deg": _axes(c.max_deg())}]

@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ..recording.document import TIMELINE, rrd_document, send_series
-from .replay import AXES, Comparison
+from .comparison import AXES, Comparison
 
 APPLICATION_ID = "hover_twin_compare"
 REFERENCE_COLOR, RIG_COLOR, TWIN_COLOR = (120, 120, 120), (31, 95, 191), (224, 96, 26)

@@ -3,8 +3,8 @@
 A controller is one module under this package and one :class:`ControllerEntry` in :data:`REGISTRY`.
 Its module provides
 
-- ``KIND`` (a number unique among the compiled controllers) and ``step``, its compiled period
-  (``step(params, state, q_meas, q_des, cmd, internals)``), which :mod:`.dispatch` reaches through
+- ``KIND`` (a number unique among the compiled controllers) and ``control``, its compiled period
+  (``control(params, state, q_meas, q_des, cmd, internals)``), which :mod:`.dispatch` reaches through
   the registry;
 - ``make(config)``: the :class:`~.base.CompiledController` with its parameters from the config;
 - ``label(config)``: one line for a run's summary;

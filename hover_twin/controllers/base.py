@@ -7,10 +7,10 @@ V_max limit follows.
 
 Two kinds:
 - :class:`CompiledController` (the paper's law, Quanser's LQR): its parameters and its state are
-  float64 arrays and its step a compiled function, selected in the compiled core by ``kind``
+  float64 arrays and its control a compiled function, selected in the compiled core by ``kind``
   (:mod:`hover_twin.controllers.dispatch`). These run alone, in batches and in sweeps at the
   speed of compiled code.
-- Anything with ``signal_names``, ``reset()`` and ``step(q_meas_wxyz, q_des_wxyz)`` (the
+- Anything with ``signal_names``, ``reset()`` and ``control(q_meas_wxyz, q_des_wxyz)`` (the
   :class:`Controller` protocol), written in plain Python: single runs only.
 """
 
@@ -26,7 +26,7 @@ U_NAMES = ("u1", "u2", "u3")
 
 
 class Controller(Protocol):
-    """A plain-Python controller. ``step`` returns (u1, u2, u3, *internals), or with
+    """A plain-Python controller. ``control`` returns (u1, u2, u3, *internals), or with
     ``output = "voltage"`` (V1, V2, V3, V4, *internals); ``signal_names`` starts with u1, u2, u3
     and names the internals after them."""
 
@@ -34,7 +34,7 @@ class Controller(Protocol):
 
     def reset(self) -> None: ...
 
-    def step(self, q_meas_wxyz, q_des_wxyz) -> tuple[float, ...]: ...
+    def control(self, q_meas_wxyz, q_des_wxyz) -> tuple[float, ...]: ...
 
 
 class SignalGroup(NamedTuple):
@@ -53,11 +53,11 @@ class SignalGroup(NamedTuple):
 
 
 class CompiledController:
-    """Parameters, state layout and the compiled step of one controller (subclasses set them).
+    """Parameters, state layout and the compiled control of one controller (subclasses set them).
 
-    ``kind``: the branch of :func:`hover_twin.controllers.dispatch.step`; ``output``:
-    OUTPUT_VIRTUAL or OUTPUT_VOLTAGE; ``internal_names``: what the step writes into its
-    ``internals`` array, in order; ``params``: float64 array read by the step;
+    ``kind``: the branch of :func:`hover_twin.controllers.dispatch.control`; ``output``:
+    OUTPUT_VIRTUAL or OUTPUT_VOLTAGE; ``internal_names``: what the control writes into its
+    ``internals`` array, in order; ``params``: float64 array read by the control;
     ``initial_state()``: the state at t = 0. ``signal_names`` = u1, u2, u3, then the internals
     (for a voltage controller u is eq. (5) of its command, formed by the core).
     """
@@ -75,13 +75,13 @@ class CompiledController:
     def initial_state(self) -> np.ndarray:
         raise NotImplementedError
 
-    # the plain-Python protocol, through the compiled step (for tests and scripts)
+    # the plain-Python protocol, through the compiled control (for tests and scripts)
     def reset(self) -> None:
         self._state = self.initial_state()
 
-    def step(self, q_meas_wxyz, q_des_wxyz) -> tuple[float, ...]:
+    def control(self, q_meas_wxyz, q_des_wxyz) -> tuple[float, ...]:
         """(cmd..., internals...): u1..u3 or V1..V4 by ``output``, as the Controller protocol."""
-        from .dispatch import step
+        from .dispatch import control
 
         if not hasattr(self, "_state"):
             self.reset()
@@ -89,6 +89,6 @@ class CompiledController:
         internals = np.zeros(len(self.internal_names))
         q = np.asarray(q_meas_wxyz, dtype=np.float64)
         qd = np.asarray(q_des_wxyz, dtype=np.float64)
-        step(self.kind, self.params, self._state, q, qd, cmd, internals)
+        control(self.kind, self.params, self._state, q, qd, cmd, internals)
         width = 3 if self.output == OUTPUT_VIRTUAL else 4
         return tuple(cmd[:width].tolist()) + tuple(internals.tolist())

@@ -1,8 +1,8 @@
 """The compiled controllers, selected by ``kind`` inside compiled code.
 
 The branches come from the registry (:data:`hover_twin.controllers.REGISTRY`), plus the external
-command that the env and the real-time server write into: :data:`STEPS` is the (kind, step) of
-every compiled controller, and :func:`step` unrolls over it at compile time. One dispatch keeps
+command that the env and the real-time server write into: :data:`CONTROLS` is the (kind, control) of
+every compiled controller, and :func:`control` unrolls over it at compile time. One dispatch keeps
 the core's loops one cached machine-code function each (numba cannot cache a function that takes
 another compiled function as an argument); a new controller needs no line here.
 """
@@ -17,19 +17,19 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from . import external, modules
 
-# the unrolled tuple of compiled steps is typed with numba's first-class function types
-warnings.filterwarnings("ignore", message="First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning)
+# the unrolled tuple of compiled controls is typed with numba's first-class function types
+warnings.filterwarnings("ignore", message=".*First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning)
 
 _COMPILED = (*modules(), external)
-STEPS = tuple((m.KIND, m.step) for m in _COMPILED)
-if len({kind for kind, _ in STEPS}) != len(STEPS):
+CONTROLS = tuple((m.KIND, m.control) for m in _COMPILED)
+if len({kind for kind, _ in CONTROLS}) != len(CONTROLS):
     _kinds = ", ".join(f"{m.__name__.rsplit('.', 1)[-1]} {m.KIND}" for m in _COMPILED)
     raise ImportError(f"hover_twin.controllers: two compiled controllers share a KIND ({_kinds})")
 
 
 @njit(cache=True)
-def step(kind, params, state, q_meas, q_des, cmd, internals):
+def control(kind, params, state, q_meas, q_des, cmd, internals):
     cmd[:] = 0.0  # an unknown kind is refused before any run (make_controller); never reached
-    for entry in literal_unroll(STEPS):
+    for entry in literal_unroll(CONTROLS):
         if kind == entry[0]:
             entry[1](params, state, q_meas, q_des, cmd, internals)

@@ -1,7 +1,7 @@
 """A command set from outside the loop each period (a Gymnasium agent's action, a replayed log).
 
 Its state holds the command: the caller writes V1..V4 (``output = OUTPUT_VOLTAGE``) or u1..u3
-(``OUTPUT_VIRTUAL``) into ``state[0:4]`` before the period runs; the step hands it on unchanged,
+(``OUTPUT_VIRTUAL``) into ``state[0:4]`` before the period runs; the control hands it on unchanged,
 so the command goes through the same actuator shim, limit and checks as any controller's.
 """
 
@@ -18,7 +18,7 @@ N_STATE = 4
 
 
 @njit(cache=True)
-def step(params, state, q_meas, q_des, cmd, internals):
+def control(params, state, q_meas, q_des, cmd, internals):
     for i in range(4):
         cmd[i] = state[i]
 

@@ -13,7 +13,7 @@ front = rotor 3 (-l, 0, 0), back = rotor 1 (+l, 0, 0), left = rotor 2 (0, -l, 0)
 the twin's (positive roll raises the right motor), Quanser's yaw is minus the twin's (the hardware's
 yaw encoder counts the other way). A real rig's log proves it: the controller fed the logged angles
 gives the logged voltages of sample_data_Vl on rotor 2 and of sample_data_Vr on rotor 4 to 0.1-0.2 V
-RMS, and 4.4 V RMS the other way round (docs/real-rig.md). The compiled step
+RMS, and 4.4 V RMS the other way round (docs/real-rig.md). The compiled control
 works in the twin's coordinates: K_twin = K_quanser[MOTOR_OF_ROTOR, :] diag(STATE_SIGN), so its rows
 are rotors 1..4.
 
@@ -202,7 +202,7 @@ def _rate_limited(previous, target, max_step):
 
 
 @njit(cache=True)
-def step(params, state, q_meas, q_des, cmd, internals):
+def control(params, state, q_meas, q_des, cmd, internals):
     """One period: cmd[0:4] = V1..V4 (twin rotors, before any limit); internals as LqrController.internal_names."""
     roll, pitch, yaw = to_euler(q_meas[0], q_meas[1], q_meas[2], q_meas[3])
     roll_d, pitch_d, yaw_d = to_euler(q_des[0], q_des[1], q_des[2], q_des[3])

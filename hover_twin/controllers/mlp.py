@@ -72,7 +72,7 @@ class PolicyFile:
     info: str
 
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """The command for raw features ``x`` (n_in, or a batch (n, n_in)) by NumPy: the reference the compiled step is tested against."""
+        """The command for raw features ``x`` (n_in, or a batch (n, n_in)) by NumPy: the reference the compiled control is tested against."""
         h = (np.asarray(x, dtype=np.float64) - self.obs_offset) / self.obs_scale
         act = np.tanh if self.activation == "tanh" else (lambda v: np.maximum(v, 0.0))
         last = len(self.weights) - 1

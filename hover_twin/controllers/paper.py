@@ -52,7 +52,7 @@ def zoh_filter(k: float, alpha: float, dt: float) -> tuple[np.ndarray, np.ndarra
 
 
 @njit(cache=True)
-def step(params, state, q_meas, q_des, cmd, internals):
+def control(params, state, q_meas, q_des, cmd, internals):
     """One period: cmd[0:3] = u; internals = e_v (3), e_s, p (3), eta (3), e_f (3) before the update."""
     es, e1, e2, e3 = quat.error(q_meas, q_des)  # e = q_d^-1 (x) q
     if state[S_STARTED] == 0.0:

@@ -10,7 +10,7 @@ the layers with the file's activation, and the command action_offset + action_sc
 u (eq. 5, V^2) for ``action = "virtual"`` (eq. 6 makes the voltages), V1..V4 for ``"voltage"``.
 
 ``features`` is the one implementation of the features: the training script calls it on the env's
-observations, the step here on the core's samples, so the policy trained is the policy run.
+observations, the control here on the core's samples, so the policy trained is the policy run.
 
 The weights are packed into the params array (see P_* below) and the layer activations live in
 the state array: a period allocates nothing.
@@ -104,7 +104,7 @@ def network(params, x, buf, n_buf, out):
 
 
 @njit(cache=True)
-def step(params, state, q_meas, q_des, cmd, internals):
+def control(params, state, q_meas, q_des, cmd, internals):
     """One period: cmd[0:3] = u (virtual) or cmd[0:4] = V1..V4 (voltage); internals e_v, its rate, the clipped outputs."""
     first = state[S_STARTED] == 0.0
     features(params, state, q_meas, q_des, internals)

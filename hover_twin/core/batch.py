@@ -1,6 +1,6 @@
 """Many closed-loop runs advanced together, each on its own MjData, in threads of compiled code.
 
-Every run gives the same rows as :func:`hover_twin.core.single.simulate` alone, bit for bit: both
+Every run gives the same rows as :func:`hover_twin.core.simulation.simulate` alone, bit for bit: both
 call :func:`hover_twin.core.loop.run_periods` on the run's own MjData with the run's own inputs
 (:class:`hover_twin.core.inputs.RunInputs`), so neither the batch size nor the thread count enters
 the arithmetic. Runs whose plants differ in structure (rotors or not, motor lag or not, rotor

@@ -14,16 +14,17 @@ A wrong argument is one ``ValueError`` naming it, what was expected and what it 
 
 - :class:`RunPeriods`: :func:`~hover_twin.core.loop.run_periods`, one run over a chunk of periods;
 - :class:`BatchPeriods`: :func:`~hover_twin.core.loop.run_batch_periods`, periods k0..k1-1 of many runs;
-- :class:`ReplayWindows`: :func:`~hover_twin.core.replay.replay_windows`, logged voltages replayed in windows.
+- :class:`ReplayWindows`: :func:`~hover_twin.core.open_loop.replay_windows`, logged voltages replayed in windows.
 
-(The env's per-step path, :mod:`hover_twin.core.vector`, calls ``run_periods`` from compiled code.)
+(The per-period path of the env and the real-time server, :mod:`hover_twin.stepping.period`, calls
+``run_periods`` from compiled code.)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import loop, replay
+from . import loop, open_loop
 from .disturbance import N_DIST
 
 __all__ = ["RunPeriods", "BatchPeriods", "ReplayWindows"]
@@ -208,7 +209,7 @@ class BatchPeriods:
 
 
 class ReplayWindows:
-    """One plant's replay of logged voltages in windows (:func:`~hover_twin.core.replay.replay_windows`):
+    """One plant's replay of logged voltages in windows (:func:`~hover_twin.core.open_loop.replay_windows`):
     the lanes' MjData and the windows bound once, then ``replay(qpos0=..., qvel0=..., act0=...)``
     with the windows' start states per call; the rows, faults and complete rows land in the bound
     ``rows``, ``faults``, ``done``."""
@@ -217,14 +218,14 @@ class ReplayWindows:
 
     def __init__(self, *, pointers, sizes, na, run_params, run_state, starts, voltages, rows, faults, done):
         check = _Check("replay_windows")
-        check.array("pointers", pointers, _PTR, ("lanes", replay.N_REPLAY_POINTERS))
+        check.array("pointers", pointers, _PTR, ("lanes", open_loop.N_REPLAY_POINTERS))
         _check_sizes(check, sizes)
         check.integer("na", na)
         check.array("run_params", run_params, _F64, (N_RUN_PARAMS,))
         check.array("run_state", run_state, _F64, ("lanes", "w"), writable=True)
         _check_run_state(check, "run_state", run_state, 0)
         check.array("starts", starts, _I64, ("windows",))
-        check.array("rows", rows, _F64, ("windows", "length", replay.ROW_WIDTH), writable=True)
+        check.array("rows", rows, _F64, ("windows", "length", open_loop.ROW_WIDTH), writable=True)
         check.array("voltages", voltages, _F64, ("periods", 4))
         windows, length, periods = check.dims["windows"], check.dims["length"], check.dims["periods"]
         if windows and (starts.min() < 0 or starts.max() + length > periods):
@@ -240,4 +241,4 @@ class ReplayWindows:
         check.array("qpos0", qpos0, _F64, (self.windows, self.nq))
         check.array("qvel0", qvel0, _F64, (self.windows, self.nv))
         check.array("act0", act0, _F64, (self.windows, self.nact))
-        replay.replay_windows(*self.args, qpos0, qvel0, act0, *self.out)
+        open_loop.replay_windows(*self.args, qpos0, qvel0, act0, *self.out)

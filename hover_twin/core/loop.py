@@ -269,8 +269,8 @@ def physics(model_ptr, data_ptr, qvel, qfrc, k_run, run_params, run_state, gust_
     gusty = gust_normals.shape[0] > 0
     for s in range(substeps):
         if on:
-            step = k_run * substeps + s
-            torque_B(dist, step, step * run_params[R_PHYSICS_DT], gust, torque)
+            physics_step = k_run * substeps + s
+            torque_B(dist, physics_step, physics_step * run_params[R_PHYSICS_DT], gust, torque)
         if sticky:
             for i in range(3):
                 excess = stribeck_excess(qvel[i], run_params[R_BREAKAWAY + i], run_params[R_STRIBECK])
@@ -288,8 +288,8 @@ def first_torque(k_run, run_params, run_state, torque):
     """The disturbance torque at the start of period k_run (for its row)."""
     dist = run_params[R_DIST:]
     if dist[D_ON] != 0.0:
-        step = k_run * int(run_params[R_SUBSTEPS])
-        torque_B(dist, step, step * run_params[R_PHYSICS_DT], run_state[S_GUST : S_GUST + 3], torque)
+        physics_step = k_run * int(run_params[R_SUBSTEPS])
+        torque_B(dist, physics_step, physics_step * run_params[R_PHYSICS_DT], run_state[S_GUST : S_GUST + 3], torque)
 
 
 def scratch_size(columns: int) -> int:
@@ -324,7 +324,7 @@ def run_periods(kind, output, ctl_params, ctl_state, pointers, sizes, run_params
             return k
         bits, slot = sense(k_run, qpos, noise[k], dropout[k : k + 1], run_params, run_state)
         q_meas = run_state[S_RING + 4 * slot : S_RING + 4 * slot + 4]
-        dispatch.step(kind, ctl_params, ctl_state, q_meas, q_des[k], cmd, internals)
+        dispatch.control(kind, ctl_params, ctl_state, q_meas, q_des[k], cmd, internals)
         mask = command(output, cmd, bias, vmax, voltage_V, u, scratch, fault)
         if mask < 0:
             return k

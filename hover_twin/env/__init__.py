@@ -9,48 +9,43 @@
 
     envs = gymnasium.make_vec("HoverTwin-v0", num_envs=64, vectorization_mode="vector_entry_point")
 
-:class:`HoverEnv` (:mod:`.single`) steps one control period of the run's compiled core per call,
+:class:`HoverEnv` (:mod:`.hover_env`) steps one control period of the run's compiled core per call,
 with the agent's action as the command of the external controller;
-:class:`HoverVectorEnv` (:mod:`.vector`) steps many in threads. The reward and its weights
+:class:`HoverVectorEnv` (:mod:`.vector_env`) steps many in threads. The reward and its weights
 (``[env]`` table): :class:`EnvParams` (:mod:`.settings`). The compiled side, which the real-time
-server shares and which needs no gymnasium: :mod:`.step` (a period of a lane, the packed
-workspace), :mod:`.observation` (the observation and the reward), :mod:`.lanes` (the lanes and
-their resets); without gymnasium, naming :class:`HoverEnv` or :class:`HoverVectorEnv` raises the
+server shares and which needs no gymnasium, is :mod:`hover_twin.stepping`; without gymnasium, naming :class:`HoverEnv` or :class:`HoverVectorEnv` raises the
 ImportError that says how to install it.
 """
 
 from __future__ import annotations
 
-import importlib
-
+from .._lazy import attach
 from .settings import EnvParams, env_params
 
 ENV_ID = "HoverTwin-v0"
-GYM_CLASSES = {"HoverEnv": "single", "HoverVectorEnv": "vector"}  # imported when first named (they need gymnasium)
+GYM_CLASSES = {"HoverEnv": (f"{__name__}.hover_env", "HoverEnv"), "HoverVectorEnv": (f"{__name__}.vector_env", "HoverVectorEnv")}
 
 try:
     import gymnasium
-except ImportError:  # an optional extra: the compiled side (step, observation, lanes) works without it
+except ImportError:  # an optional extra: the compiled side (hover_twin.stepping) works without it
     gymnasium = None
 else:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
             id=ENV_ID,
-            entry_point="hover_twin.env.single:HoverEnv",
-            vector_entry_point="hover_twin.env.vector:HoverVectorEnv",
+            entry_point="hover_twin.env.hover_env:HoverEnv",
+            vector_entry_point="hover_twin.env.vector_env:HoverVectorEnv",
             nondeterministic=False,
         )
 
 
-def __getattr__(name: str):
-    if name not in GYM_CLASSES:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    if gymnasium is None:
-        raise ImportError("hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'")
+_resolve, __dir__ = attach(__name__, GYM_CLASSES)  # imported when first named (they need gymnasium)
 
-    value = getattr(importlib.import_module(f"{__name__}.{GYM_CLASSES[name]}"), name)
-    globals()[name] = value
-    return value
+
+def __getattr__(name: str):
+    if name in GYM_CLASSES and gymnasium is None:
+        raise ImportError("hover_twin.env needs gymnasium >= 1.0: pip install 'hover-twin[env]'")
+    return _resolve(name)
 
 
 __all__ = ["ENV_ID", "EnvParams", "HoverEnv", "HoverVectorEnv", "env_params"]

@@ -14,8 +14,8 @@ from pathlib import Path
 from ..core.status import RunLog, physics_warning
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, ExitStatus, SimResult
-from . import step
-from .lanes import Lanes
+from ..stepping import period
+from ..stepping.lanes import Lanes
 
 
 class EpisodeRecorder:
@@ -85,7 +85,7 @@ class EpisodeRecorder:
         if self._sink is None:
             return
         lanes, i = self.lanes, self.lane
-        k0, k1 = int(lanes.counters[i, step.BASE]), lanes.period(i)
+        k0, k1 = int(lanes.counters[i, period.BASE]), lanes.period(i)
         if k1 <= k0 or k1 <= self._recorded:
             return
         self._log.due(k1)
@@ -108,7 +108,7 @@ class EpisodeRecorder:
         lanes, i = self.lanes, self.lane
         k = lanes.period(i)
         self._log.end(status, message, k, physics_warning(lanes.faults[i], lanes.data[i]))
-        k0 = min(int(lanes.counters[i, step.BASE]), k)
+        k0 = min(int(lanes.counters[i, period.BASE]), k)
         try:
             sink.finish(self._view(k0, k, status, message))
         except Exception as exc:

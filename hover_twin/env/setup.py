@@ -10,7 +10,7 @@ from typing import Any, Mapping
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..params import RunConfig
 from ..plant import DEFAULT_MODEL, Plant, cached_plant
-from .lanes import Lanes
+from ..stepping.lanes import Lanes
 from .recorder import EpisodeRecorder
 from .settings import ACTIONS, EnvParams, resolve
 

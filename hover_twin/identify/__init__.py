@@ -5,7 +5,7 @@ One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CS
 - :mod:`.log`: the checks of a log (sampling, length, excitation);
 - :mod:`.parameters`: the fittable keys, their scaling, the combinations refused (J^-1 B);
 - :mod:`.rollout`: multiple shooting: windows, their start states, the compiled replay
-  (:mod:`hover_twin.core.replay`), the encoders' expected reading, the residual;
+  (:mod:`hover_twin.core.open_loop`), the encoders' expected reading, the residual;
 - :mod:`.fitting`: the open-loop fit: least_squares in two stages, 95 % intervals from the Jacobian;
 - :mod:`.closed_loop`: the closed-loop fit of a rig's log (its controller on its references);
 - :mod:`.report`: the printed report, Lambda and condition (43) of the fitted plant, the [plant] TOML;
@@ -24,7 +24,7 @@ from ..logs import LOG_COLUMNS, FlightLog, LogError, read_log
 from .log import check_excitation, check_sampling
 from .closed_loop import CLUSTER_S, ClosedLoopFit, fit_closed_loop
 from .parameters import DEFAULT_KEYS, FITTABLE, RIG_KEYS, ROLL_PITCH_KEYS, YAW_KEYS, FitKeyError, parse_keys
-from .report import Identification, format_report, identification, plant_toml, relative_half_width, report_dict
+from .identification import Identification, format_report, identification, plant_toml, relative_half_width, report_dict
 from .selection import Selection, select
 
 __all__ = [
@@ -53,7 +53,7 @@ __all__ = [
     "check_log",
     "fit",
     "format_report",
-    "identify",
+    "identify_plant",
     "parse_keys",
     "plant_toml",
     "read_log",
@@ -84,7 +84,7 @@ def check_log(log: FlightLog, config: RunConfig, keys: tuple[str, ...], window_s
     check_excitation(log, config, any(k in ROLL_PITCH_KEYS for k in keys), any(k in YAW_KEYS for k in keys))
 
 
-def identify(
+def identify_plant(
     path: Path | FlightLog,
     config: RunConfig,
     keys: tuple[str, ...] | str | None = None,

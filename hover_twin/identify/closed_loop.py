@@ -30,10 +30,10 @@ import numpy as np
 from scipy.stats import t as student_t
 
 from .. import quat
-from ..compare.replay import replay_config
+from ..compare.comparison import replay_config
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
-from ..simulate import simulate
+from ..core.simulation import simulate
 from .fitting import FitError, FittedKeys, _inverse, errors_of
 from .parameters import Parameterization
 from .blas import single_threaded_blas

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import t as student_t
 
-from ..compare.replay import replay_config
+from ..compare.comparison import replay_config
 from ..core.batch import run_batch
 from ..files import write_text
 from ..logs import FlightLog, LogError
@@ -32,7 +32,7 @@ from .blas import single_threaded_blas
 from .closed_loop import CLUSTER_S, LEVEL, ClosedLoopProblem
 from .joint import closed_loop_problem
 from .parameters import Parameterization
-from .report import Identification
+from .identification import Identification
 
 LIMITS_DEG = (8.0, 8.0, 15.0)  # roll, pitch, yaw: what a lab runs on a 3 DOF Hover without touching its stops
 MAX_DURATION_S = 30.0

@@ -25,7 +25,7 @@ import rerun.blueprint as rrb
 
 from ..quat import wrap_angle
 from ..recording.document import TIMELINE, rrd_document, send_series
-from .report import Identification, format_report
+from .identification import Identification, format_report
 
 APPLICATION_ID = "hover_twin_identify"
 AXES = ("roll", "pitch", "yaw")

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..fit_table import FitTable, fit_toml
 from .fitting import LEVEL
-from .report import Identification, plant_toml
+from .identification import Identification, plant_toml
 
 
 def covariance(result) -> np.ndarray:

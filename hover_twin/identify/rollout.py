@@ -23,7 +23,7 @@ import numpy as np
 from scipy.signal import lfilter, savgol_filter
 
 from .. import quat
-from ..core import binding, entry, loop, replay
+from ..core import binding, entry, loop, open_loop
 from ..core.mujoco_c import quiet_engine
 from ..params import DisturbanceParams, FaultParams, PlantParams, RunConfig
 from ..plant import DEFAULT_MODEL, Plant, build_plant, gimbal_state
@@ -90,7 +90,7 @@ class Windows:
         self.measured_rad = meas.reshape(self.count, self.length, 3)
         self.lanes = max(1, min(lanes or numba.get_num_threads(), self.count))
         self.run_state = np.zeros((self.lanes, loop.run_state_size(0)))
-        self.rows = np.zeros((self.count, self.length, replay.ROW_WIDTH))
+        self.rows = np.zeros((self.count, self.length, open_loop.ROW_WIDTH))
         self.faults = np.zeros((self.count, loop.N_FAULT))
         self.done = np.zeros(self.count, dtype=np.int64)
         self._plants: dict[PlantParams, tuple] = {}  # a few recent plants: finite differences alternate between them
@@ -123,7 +123,7 @@ class Windows:
         plant = build_plant(params, self.config.rates, self.model_path)
         datas = [plant.new_data() for _ in range(self.lanes)]
         replay_windows = entry.ReplayWindows(
-            pointers=np.stack([replay.lane_pointers(plant, d) for d in datas]),
+            pointers=np.stack([open_loop.lane_pointers(plant, d) for d in datas]),
             sizes=binding.sizes(datas[0]),
             na=plant.model.na,
             run_params=binding.run_params(dataclasses.replace(self.config, plant=params)),  # the plant's thrust curve

@@ -25,10 +25,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..compare.replay import axis_difference, replay_config
+from ..compare.comparison import axis_difference, replay_config
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, RunConfig
-from ..simulate import simulate
+from ..core.simulation import simulate
 from .closed_loop import STEPS, ClosedLoopFit, fit_closed_loop, start_factors
 from .fitting import FitError
 from .parameters import ADDITIVE, RIG_KEYS, FitKeyError, Parameterization, parse_keys

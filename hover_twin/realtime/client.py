@@ -1,6 +1,6 @@
 """A client of ``hover-twin serve``: receive the state packets, send the commands.
 
-:class:`Client` is the packet layer (:mod:`hover_twin.hil` is its user-facing name);
+:class:`Client` is the packet layer (:mod:`hover_twin.realtime.hil` is its user-facing name);
 :func:`drive` runs one of the twin's compiled controllers through it, as ``hover-twin drive`` does:
 per state packet it rebuilds the measured quaternion from the counts exactly as the twin's sensor
 forms it (:func:`~hover_twin.core.sensor.rebuild`, without noise: the server has applied the
@@ -160,7 +160,7 @@ def controller_period(kind, output, params, state, counts, q_meas, q_des, cmd, i
     """One period of a compiled controller on a state packet's counts; the voltages to send are
     ``scratch`` afterwards (before the V_max limit, which the server applies)."""
     rebuild(counts[0] * RESOLUTION_RAD, counts[1] * RESOLUTION_RAD, counts[2] * RESOLUTION_RAD, ones, q_meas)
-    dispatch.step(kind, params, state, q_meas, q_des, cmd, internals)
+    dispatch.control(kind, params, state, q_meas, q_des, cmd, internals)
     actuate(output, cmd, bias, vmax, voltage, u, scratch)
 
 

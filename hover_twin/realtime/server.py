@@ -1,8 +1,8 @@
 """The twin in place of the rig: one run paced by the wall clock, its I/O over UDP.
 
-The run is a lane of :class:`~hover_twin.env.lanes.Lanes` (as a Gymnasium environment's) whose
+The run is a lane of :class:`~hover_twin.stepping.lanes.Lanes` (as a Gymnasium environment's) whose
 controller is the external command, stepped one period at a time by
-:func:`hover_twin.env.step.step_one`: the run's own sensor, actuator shim, V_max limit and
+:func:`hover_twin.stepping.period.step_one`: the run's own sensor, actuator shim, V_max limit and
 flags, fault checks, row layout and physics, no second loop. Around each step:
 
 - at the period's deadline t0 + k dt (absolute: a late period never shifts the next ones), send
@@ -39,8 +39,8 @@ import numpy as np
 from ..controllers.base import OUTPUT_VOLTAGE
 from ..core.sensor import encoder_counts
 from ..core.status import interrupted
-from ..env import observation, step as env_step
-from ..env.lanes import Lanes
+from ..stepping import observation, period
+from ..stepping.lanes import Lanes
 from ..params import RunConfig
 from ..plant import Plant
 from ..result import ExitStatus
@@ -65,7 +65,6 @@ RECEIVE_BUFFER_BYTES = 4 << 20  # SO_RCVBUF: a burst of garbage cannot push a co
 PACKET_BUFFER = 2048  # bigger than any valid packet: an oversized one shows its size
 SELECT_SLICE_S = 0.05  # the longest wait without looking at the stop flag
 SWITCH_INTERVAL_S = 1e-4  # sys.setswitchinterval while serving: the output thread gives the GIL back soon
-RUNNING_CODES = (env_step.RUNNING, env_step.REFILL)
 
 
 def open_socket(host: str, port: int) -> socket.socket:
@@ -172,7 +171,7 @@ class Server:
             raise ValueError(f"budget: expected a finite time > 0, got {budget_s!r}")
         warm = Lanes(config, 1, OUTPUT_VOLTAGE, plant)  # compile the step before any deadline: one period of a throwaway lane
         warm.reset(0, config)
-        env_step.step_one(0, *warm.args, np.zeros(4))
+        period.step_one(0, *warm.args, np.zeros(4))
         self.lanes = Lanes(config, 1, OUTPUT_VOLTAGE, plant, keep_rows=True)
         self.lanes.reset(0, config)
         self.signal_names = self.lanes.signal_names
@@ -225,7 +224,7 @@ class Server:
 
     def run(self, feed, stop) -> tuple[ExitStatus, str]:
         """The paced periods until the end of the run, a fault, ``stop`` or a failed output; (status, message).
-        ``feed``: an :class:`~hover_twin.realtime.outputs.OutputFeed` (or None) that gets each chunk's rows."""
+        ``feed``: an :class:`~hover_twin.realtime.output_process.OutputFeed` (or None) that gets each chunk's rows."""
         previous_switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         tighten_timer_slack()
@@ -242,7 +241,7 @@ class Server:
         chunk = lanes.chunk
         sock, peer, packet, state_buffer = self.sock, self.peer, self.packet, self.state_buffer
         action, counters = self.action, lanes.counters
-        step, args = env_step.step_one, (0, *lanes.args)
+        step, args = period.step_one, (0, *lanes.args)
         rows_table, q_des_table = lanes.rows[0], lanes.q_des[0]
         lateness_us, latency_us, late = np.zeros(chunk), np.full(chunk, math.nan), np.zeros(chunk)
         timing = (lateness_us, latency_us, late)
@@ -306,7 +305,7 @@ class Server:
                     if j == k:
                         got = True
                         hist_latency.add(received - sent)
-                        latency_us[k - counters[0, env_step.BASE]] = (received - sent) * 1e-3
+                        latency_us[k - counters[0, period.BASE]] = (received - sent) * 1e-3
                     else:  # the command of an earlier period, after its budget: held from now on
                         stats.late_arrivals += 1
                         hist_latency.add(received - (t0 + int(j * dt_ns)))
@@ -316,7 +315,7 @@ class Server:
                 if wait_ns <= 0:
                     break
                 select.select(rlist, (), (), min(wait_ns * 1e-9, SELECT_SLICE_S))
-            r = k - counters[0, env_step.BASE]
+            r = k - counters[0, period.BASE]
             hist_lateness.add(start - deadline)
             lateness_us[r] = (start - deadline) * 1e-3
             if got:
@@ -329,12 +328,12 @@ class Server:
             code = step(*args, action)
             k = self.rows
             stats.periods = k
-            if code == env_step.RUNNING:
+            if code == period.RUNNING:
                 self._pack_state(k, RUNNING)
                 continue
-            if code == env_step.REFILL:
+            if code == period.REFILL:
                 if feed is not None:
-                    feed.put(int(counters[0, env_step.BASE]), rows_table[:chunk], q_des_table[:chunk], timing)
+                    feed.put(int(counters[0, period.BASE]), rows_table[:chunk], q_des_table[:chunk], timing)
                 lanes.refill(0)
                 latency_us[:] = math.nan
                 clock = lanes.clock_fault(0)
@@ -348,7 +347,7 @@ class Server:
         stats.wall_s = (perf_ns() - t0) * 1e-9
         stats.cpu_s = time.process_time() - cpu0
         if feed is not None:
-            base = int(counters[0, env_step.BASE])
+            base = int(counters[0, period.BASE])
             m = self.rows - base
             feed.put(base, rows_table[:m], q_des_table[:m], timing)
         self.status, self.message = status, message

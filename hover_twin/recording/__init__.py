@@ -101,7 +101,7 @@ Python use::
     log_result(rec, result)              # a finished SimResult, column-wise, with the blueprint
     rec.disconnect()                     # writes the footer
 
-or live, as a chunk observer of :func:`~hover_twin.simulate.simulate`::
+or live, as a chunk observer of :func:`~hover_twin.core.simulation.simulate`::
 
     with open_recording(config, rrd="run.rrd", connect=DEFAULT_GRPC_URL) as sink:
         result = simulate(config, on_chunk=sink, chunk_periods=sink.chunk_periods)

@@ -113,12 +113,6 @@ def vector_array(values: np.ndarray, rows: int, per_row: int = 1) -> pa.Array:
     return pa.Array.from_buffers(vector_type(d), rows, [None, _offsets(rows, per_row)], children=[vectors])
 
 
-def scalar_column(values: np.ndarray) -> rr.ComponentColumn:
-    """(n,) or (n, k) float64 as a ``send_columns`` column of n rows of k scalars."""
-    values = owned(values, np.float64)
-    return _Column(descriptor(SCALARS), scalar_array(values, values.shape[0]))
-
-
 class _Column:
     """A ready list array as a column for ``send_columns`` (what ``rr.ComponentColumn`` offers)."""
 

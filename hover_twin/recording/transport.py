@@ -24,7 +24,7 @@ from ..files import Target, WriteFailed
 from ..params import RunConfig
 from ..result import SimResult
 from ..signals import interrupts_deferred
-from ..simulate import simulate
+from ..core.simulation import simulate
 from .layout import blueprint
 from .rrd_output import RrdOutput
 from .sink import DEFAULT_BATCH_S, DEFAULT_LATENCY_S, RecordingSink, new_recording, threaded_by_default

@@ -43,9 +43,6 @@ class SweepSettings:
         if not isinstance(self.noise_seeds, bool):
             raise ParameterError("sweep.noise_seeds", f"expected true or false, got {self.noise_seeds!r}")
 
-    @property
-    def has_spread(self) -> bool:
-        return any(getattr(self, k) for k in SPREAD_KEYS)
 
 
 def sweep_settings(doc: dict | None, overrides: dict[str, Any] | None = None) -> SweepSettings:

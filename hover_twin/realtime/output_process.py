@@ -3,14 +3,14 @@
 Formatting CSV text and building Arrow batches for Rerun takes milliseconds per second of rows,
 much of it in native calls that hold Python's GIL throughout: in a thread beside the paced loop
 that made periods start late (measured: lateness p99 0.02 ms without outputs, 1.6 ms with CSV and
-.rrd in a thread). So they run in a child process (``python -m hover_twin.realtime.outputs``),
+.rrd in a thread). So they run in a child process (``python -m hover_twin.realtime.output_process``),
 which the paced loop only hands a copy of each chunk's rows to, through a pipe written by a
 thread of its own (a write never holds the loop).
 
 In the child, :class:`OutputFeed` makes the rows a run's chunks (a
 :class:`~hover_twin.result.SimResult` per chunk, with the run's events: scheduled faults, the first
 saturation, MuJoCo's warning, the exit status) for the run's observers
-(:class:`~hover_twin.output.CsvSink`, :class:`~hover_twin.recording.RecordingSink`) and sends the
+(:class:`~hover_twin.run_csv.CsvSink`, :class:`~hover_twin.recording.RecordingSink`) and sends the
 timing series to the recording. The child ignores SIGINT and SIGTERM: the server ends it (status,
 message) once the run has ended, and it publishes the files as a run does; if the server vanishes
 without that (its pipe closes), the child drops its unfinished files.
@@ -38,7 +38,7 @@ from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult
 from ..files import WriteFailed
-from ..output import CsvSink
+from ..run_csv import CsvSink
 from ..plant import cached_plant
 
 FINISH_TIMEOUT_S = 3.0  # the child's files must be out before the 4 s exit deadline after a signal
@@ -168,7 +168,7 @@ class OutputProcess:
         package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         env["PYTHONPATH"] = package_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self.child = subprocess.Popen(
-            [sys.executable, "-m", "hover_twin.realtime.outputs", str(reply_write)],
+            [sys.executable, "-m", "hover_twin.realtime.output_process", str(reply_write)],
             stdin=subprocess.PIPE, pass_fds=(reply_write,), env=env, start_new_session=True,
         )  # fmt: skip
         os.close(reply_write)

@@ -15,7 +15,7 @@ from ..logs import FlightLog, LogError
 from ..params import RunConfig, ScenarioParams
 from ..plant import DEFAULT_MODEL, cached_plant
 from ..result import SimResult
-from ..simulate import simulate
+from ..core.simulation import simulate
 from .prediction import DEFAULT_HORIZONS_S, Prediction, predict
 
 AXES = ("roll", "pitch", "yaw")
@@ -63,7 +63,7 @@ def controller_voltages(config: RunConfig, log: FlightLog) -> np.ndarray:
     out = np.empty((log.n, 4))
     cmd, u, scratch = np.zeros(4), np.zeros(3), np.zeros(4)
     for k in range(log.n):
-        c = ctl.step(q_meas[k], q_des[k])
+        c = ctl.control(q_meas[k], q_des[k])
         cmd[: 3 if ctl.output == OUTPUT_VIRTUAL else 4] = c[: 3 if ctl.output == OUTPUT_VIRTUAL else 4]
         actuate(ctl.output, cmd, config.actuator.bias_voltage, config.actuator.max_voltage, out[k], u, scratch)
     return out
@@ -122,7 +122,7 @@ class Comparison:
         return float((self.log.voltage_V[:n] == 0).mean()), float((self.twin.voltage_V[:n] == 0).mean())
 
 
-def compare(
+def compare_log(
     log: FlightLog, base: RunConfig, *, controller: str | None = None, from_s: float = 0.0,
     horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S, model_path=None,
 ) -> Comparison:  # fmt: skip

@@ -11,7 +11,7 @@ physics substeps; there is no second copy of the loop. Around that one call:
 - the check of the state after the period (:func:`~hover_twin.core.loop.check_state`, which the
   run makes at the start of the next period it runs): divergence ends the episode at the step
   that caused it, with the fault code (so the status and message) the run gives.
-- the observation of the next period and the reward (:mod:`hover_twin.env.observation`).
+- the observation of the next period and the reward (:mod:`hover_twin.stepping.observation`).
 
 :func:`env_periods` advances every active environment by one period in ``prange`` threads, each on
 its own MjData with its own period counter (after autoresets the environments of a vector are at
@@ -34,7 +34,7 @@ array argument, a step's whole Python budget a few us):
   period is BASE + C returns REFILL: the caller moves row C to row 0 and draws the next C periods.
 - ``rows`` (R, columns): the run's row of period k goes to row (k - BASE) mod R (R = C keeps the
   rows of a chunk for a recording, R = 1 only the last).
-- ``out`` (N_OUT) and ``weights`` (N_WEIGHTS): in the layouts of :mod:`hover_twin.env.observation`.
+- ``out`` (N_OUT) and ``weights`` (N_WEIGHTS): in the layouts of :mod:`hover_twin.stepping.observation`.
 - ``work``: each environment's scratch for :func:`~hover_twin.core.loop.run_periods` (a step allocates nothing).
 """
 

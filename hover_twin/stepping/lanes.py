@@ -1,5 +1,5 @@
 """The environments' lanes: the arrays of N runs stepped one control period at a time with an
-external command (:mod:`hover_twin.env.step`), their resets, and how an episode becomes a run. The
+external command (:mod:`hover_twin.stepping.period`), their resets, and how an episode becomes a run. The
 Gymnasium environments and the real-time server (:mod:`hover_twin.realtime`) step the twin
 through these (importable without gymnasium).
 
@@ -27,7 +27,7 @@ from ..plant import Plant
 from ..quat import from_euler_array
 from ..reference import desired_euler, desired_quat
 from ..result import N_STATE_COLS, ExitStatus
-from . import step
+from . import period
 
 REFERENCE_TABLE_MAX_PERIODS = 250_000  # 16 MB of q_des and its rate; longer episodes compute them chunk by chunk
 SEED_BOUND = 2**32  # episode seeds drawn by an environment's generator are below this
@@ -55,7 +55,7 @@ def reference_table(config: RunConfig, periods: int) -> tuple[np.ndarray, np.nda
 
 
 class Lanes:
-    """``num`` runs of one configuration, in the layouts of :mod:`hover_twin.env.step`. ``weights``:
+    """``num`` runs of one configuration, in the layouts of :mod:`hover_twin.stepping.period`. ``weights``:
     the reward's (an object with ``error_weight``, ``effort_weight``, ``termination_cost``, as
     :class:`~hover_twin.env.EnvParams`; None: no reward)."""
 
@@ -71,15 +71,15 @@ class Lanes:
         self.chunk = max(1, int(round(config.rates.control_hz)))  # C periods per draw of inputs (one second)
         self.substeps = config.rates.substeps
         self.data = [plant.new_data() for _ in range(num)]
-        self.pointers = np.ascontiguousarray(np.stack([step.env_pointers(plant, d) for d in self.data]))
+        self.pointers = np.ascontiguousarray(np.stack([period.env_pointers(plant, d) for d in self.data]))
         self.signal_names = tuple(self.controller.signal_names)
         run_params = binding.run_params(config)
-        shapes = step.region_shapes(
+        shapes = period.region_shapes(
             num, self.chunk, self.substeps, config.disturbance.has_gust, config.faults.encoder_dropout_probability > 0,
             loop.run_state_size(config.faults.sensor_delay_periods), N_STATE_COLS + len(self.signal_names),
             self.chunk if keep_rows else 1, run_params.size, self.controller.params.size,
         )  # fmt: skip
-        self.workspace = ws = step.Workspace(self.controller.kind, output, shapes, binding.sizes(self.data[0]))
+        self.workspace = ws = period.Workspace(self.controller.kind, output, shapes, binding.sizes(self.data[0]))
         v = ws.views
         v["ctl_params"][:] = self.controller.params
         v["run_params"][:] = run_params
@@ -94,7 +94,7 @@ class Lanes:
         # all lanes and episodes, the same numbers as RunInputs.chunk's, element for element
         periods = self.n + self.chunk + 1
         self.reference = reference_table(config, periods) if periods <= REFERENCE_TABLE_MAX_PERIODS else None
-        self.args = (ws.fw, ws.iw, self.pointers)  # of step.step_one / env_periods after the lane index, before the action
+        self.args = (ws.fw, ws.iw, self.pointers)  # of period.step_one / env_periods after the lane index, before the action
 
     def reset(self, i: int, config: RunConfig) -> None:
         """Lane i at the start of the run ``config`` (this lane's configuration with an episode's seed)."""
@@ -110,9 +110,9 @@ class Lanes:
         self.cmds[i] = 0.0
         self.out[i] = 0.0
         self.counters[i] = 0
-        self.counters[i, step.N] = self.n
+        self.counters[i, period.N] = self.n
         self._draw(i, 0, 0, self.chunk + 1)
-        step.observe_one(i, *self.args)
+        period.observe_one(i, *self.args)
 
     def _draw(self, i: int, row: int, k0: int, k1: int) -> None:
         """Periods k0..k1-1 of lane i's inputs into its buffers from ``row`` on (consecutive draws from its streams)."""
@@ -135,7 +135,7 @@ class Lanes:
     def refill(self, i: int) -> None:
         """After a step returned REFILL: the last period buffered becomes row 0, the next C are drawn."""
         c, s = self.chunk, self.substeps
-        base = int(self.counters[i, step.BASE]) + c
+        base = int(self.counters[i, period.BASE]) + c
         for buf in (self.q_des, self.q_rate, self.noise):
             buf[i, 0] = buf[i, c]
         if self.gusts.shape[1]:
@@ -143,11 +143,11 @@ class Lanes:
         if self.dropout.shape[1]:
             self.dropout[i, 0] = self.dropout[i, c]
         self._draw(i, 1, base + 1, base + c + 1)
-        self.counters[i, step.BASE] = base
+        self.counters[i, period.BASE] = base
 
     def period(self, i: int) -> int:
         """Lane i's next period (= the rows its episode has completed)."""
-        return int(self.counters[i, step.K])
+        return int(self.counters[i, period.K])
 
     def status(self, i: int) -> tuple[ExitStatus, str]:
         """The run's status and message after lane i's last step (its fault record, then MuJoCo's clock)."""

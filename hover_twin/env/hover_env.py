@@ -13,8 +13,8 @@ from gymnasium import spaces
 from ..controllers.base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE
 from ..params import AXES, RunConfig
 from ..result import ExitStatus
-from . import observation, step
-from .lanes import SEED_BOUND, episode_config
+from ..stepping import observation, period
+from ..stepping.lanes import SEED_BOUND, episode_config
 from .settings import EnvParams
 from .setup import EnvSetup
 
@@ -24,7 +24,7 @@ O_QUAT, O_OMEGA, O_ERROR, O_VOLTAGE, O_SAT, O_TIME, O_REWARD = (
     observation.O_REWARD,
 )  # fmt: skip
 RUNNING, TERMINATED, TRUNCATED, REFILL, BAD_ACTION, ENDED = (
-    step.RUNNING, step.TERMINATED, step.TRUNCATED, step.REFILL, step.BAD_ACTION, step.ENDED,
+    period.RUNNING, period.TERMINATED, period.TRUNCATED, period.REFILL, period.BAD_ACTION, period.ENDED,
 )  # fmt: skip
 COMPLETED = ExitStatus.COMPLETED
 F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled step is kept compiled for
@@ -114,7 +114,7 @@ class HoverEnv(gym.Env):
         self.episode_config: RunConfig | None = None  # the run of the current episode (its seed in sensor.seed)
         self.episodes = 0
         self._out = self.lanes.out[0]
-        self._step = step.step_one
+        self._step = period.step_one
         self._args = (0, *self.lanes.args)
 
     # -- the episode ---------------------------------------------------------------------------
@@ -178,7 +178,7 @@ class HoverEnv(gym.Env):
             if late is None:
                 self._raise_recording_error()
                 return o[:N_OBS], o.item(O_REWARD), False, False, info_of(o)
-            lanes.counters[0, step.DONE] = 1
+            lanes.counters[0, period.DONE] = 1
             status, message = late
             code = TERMINATED
         else:

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from ..params import PlantParams
-from .replay import Comparison
+from .comparison import Comparison
 
 
 def _f(values, digits: int = 3) -> list[str]:

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 
-from . import quat
-from .params import PAPER_ANGLES, PAPER_SCENARIOS, RunConfig
+from .. import quat
+from ..params import PAPER_ANGLES, PAPER_SCENARIOS, RunConfig
 
 
 
@@ -145,7 +145,7 @@ class ScaleSweep:
 
 
 def _family(config: RunConfig, ics: str, angles: Sequence[float], scenarios: Sequence[str]):
-    from .sweep import SweepRequest, SweepSettings, plan
+    from ..sweep import SweepRequest, SweepSettings, plan
 
     return [s.config for s in plan(SweepRequest(config, SweepSettings(), ics=ics, angles=angles, scenarios=scenarios))]
 
@@ -162,7 +162,7 @@ def scale_sweep(
 ) -> ScaleSweep:
     """Converged or not for each factor on a coarse log grid, then ``refine`` bisections (in log)
     of the bracket at each end of the converging range."""
-    from .sweep import RunSpec, execute
+    from ..sweep import RunSpec, execute
 
     family = _family(config, ics, angles, scenarios)
     results: dict[float, tuple[bool, float]] = {}

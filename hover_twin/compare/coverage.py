@@ -1,6 +1,6 @@
 """``compare --band``: the prediction band of the fitted twin on the log's references, against the rig.
 
-The members replay the log as the nominal twin does (:func:`hover_twin.compare.replay.replay_config`:
+The members replay the log as the nominal twin does (:func:`hover_twin.compare.comparison.replay_config`:
 the rig's controller and sensor, from the log's first attitude); :mod:`hover_twin.band` draws and
 runs them. Per axis and part (the whole log, and from ``--from`` on: the held-out part of
 :attr:`Comparison.held_out`): the band's median width and the share of the rig's samples inside it.
@@ -15,7 +15,7 @@ import numpy as np
 
 from ..band import DEFAULT_MEMBERS, LEVEL, Band, band
 from ..fit_table import FitTable
-from .replay import Comparison
+from .comparison import Comparison
 
 
 @dataclass(frozen=True)

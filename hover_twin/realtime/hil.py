@@ -19,8 +19,8 @@ voltages for that period (as a DAC holds its output) and counts it.
 
 from __future__ import annotations
 
-from .realtime.client import Client, Measurement, ServerSilent, connect
-from .realtime.packets import (
+from .client import Client, Measurement, ServerSilent, connect
+from .packets import (
     COMMAND,
     COMMAND_MAGIC,
     COMPLETED,

@@ -1,5 +1,5 @@
 """What an environment's agent sees and is paid: the observation, ``info``'s values and the reward,
-compiled, for :mod:`hover_twin.env.step`.
+compiled, for :mod:`hover_twin.stepping.period`.
 
 - :func:`observe`: what the controller of the next period will see, before the agent chooses its
   action: the sample that ``run_periods``'s own :func:`~hover_twin.core.loop.sense` takes at the

@@ -43,7 +43,7 @@ ChunkObserver = Callable[[SimResult, int, int], None]
 
 def is_compiled(controller) -> bool:
     """A compiled controller whose step nobody replaced in Python."""
-    return isinstance(controller, CompiledController) and type(controller).step is CompiledController.step
+    return isinstance(controller, CompiledController) and type(controller).control is CompiledController.control
 
 
 def simulate(
@@ -192,7 +192,7 @@ class ClosedLoop:
                 return k
             bits, slot = loop.sense(k_run, qpos, noise[k], dropout[k : k + 1], rp, rs)
             q_meas = rs[loop.S_RING + 4 * slot : loop.S_RING + 4 * slot + 4]
-            out = ctl.step(tuple(q_meas.tolist()), tuple(q_des[k].tolist()))
+            out = ctl.control(tuple(q_meas.tolist()), tuple(q_des[k].tolist()))
             cmd[:width] = out[:width]
             mask = loop.command(output, cmd, bias, vmax, voltage_V, u, scratch, fault)
             if mask < 0:

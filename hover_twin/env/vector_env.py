@@ -15,12 +15,12 @@ from gymnasium.vector.utils import batch_space
 from ..core.mujoco_c import quiet_engine
 from ..params import RunConfig
 from ..result import ExitStatus
-from . import observation, step
-from .lanes import SEED_BOUND, episode_config
+from ..stepping import observation, period
+from ..stepping.lanes import SEED_BOUND, episode_config
 from .recorder import EpisodeRecorder
 from .settings import EnvParams
 from .setup import EnvSetup
-from .single import F32, F64, spaces_of
+from .hover_env import F32, F64, spaces_of
 
 COMPLETED = ExitStatus.COMPLETED
 
@@ -158,12 +158,12 @@ class HoverVectorEnv(VectorEnv):
             active = ~done
         else:
             active = self._all
-        codes.fill(step.RUNNING)
+        codes.fill(period.RUNNING)
         with quiet_engine():  # shared with runs in other threads (env_periods runs without the GIL)
             if self.nthread:
                 self._threaded(active, actions)
             else:
-                step.env_periods(active, *lanes.args, actions, codes)
+                period.env_periods(active, *lanes.args, actions, codes)
         terminated = np.zeros(self.num_envs, dtype=np.bool_)
         truncated = np.zeros(self.num_envs, dtype=np.bool_)
         messages = None
@@ -184,23 +184,23 @@ class HoverVectorEnv(VectorEnv):
         previous = numba.get_num_threads()
         numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))
         try:
-            step.env_periods(active, *self.lanes.args, actions, self._codes)
+            period.env_periods(active, *self.lanes.args, actions, self._codes)
         finally:
             numba.set_num_threads(previous)
 
     def _outcomes(self, codes, terminated, truncated) -> dict[int, str] | None:
         """Refill the lanes that need it; mark the ended ones with the run's status. The messages of the ended ones."""
         lanes = self.lanes
-        if codes.min() < step.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
+        if codes.min() < period.RUNNING:  # cannot happen: every active lane has an episode and the shape is checked
             raise RuntimeError(f"compiled step refused environments {np.flatnonzero(codes < 0).tolist()}")
-        for i in np.flatnonzero(codes == step.REFILL).tolist():
+        for i in np.flatnonzero(codes == period.REFILL).tolist():
             if self._recorder_of(i) is not None:
                 self.recorder.rows()  # before the refill moves this chunk's rows out
             lanes.refill(i)
             if lanes.clock_fault(i) is not None:
-                lanes.counters[i, step.DONE] = 1
-                codes[i] = step.TERMINATED
-        ended = np.flatnonzero((codes == step.TERMINATED) | (codes == step.TRUNCATED)).tolist()
+                lanes.counters[i, period.DONE] = 1
+                codes[i] = period.TERMINATED
+        ended = np.flatnonzero((codes == period.TERMINATED) | (codes == period.TRUNCATED)).tolist()
         if not ended:
             return None
         messages = {}
@@ -208,7 +208,7 @@ class HoverVectorEnv(VectorEnv):
             status, message = lanes.status(i)
             self._status[i] = status
             messages[i] = message
-            if status is not COMPLETED or codes[i] == step.TERMINATED:
+            if status is not COMPLETED or codes[i] == period.TERMINATED:
                 terminated[i] = True
             else:
                 truncated[i] = True
