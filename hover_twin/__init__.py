@@ -7,8 +7,8 @@ The names a user imports (``__all__``; the documentation's "Python API" page lis
     result = ht.simulate(ht.RunConfig(scenario=ht.ScenarioParams.preset("roll")))
     print(result.status, ht.metrics.compute(result).max_error_deg)
 
-Every name is resolved on first use (PEP 562), so ``import hover_twin`` loads nothing but this
-module: the ``hover-twin`` command imports the package before it installs its signal handling,
+Every name is resolved on first use (PEP 562, :mod:`hover_twin._lazy`), so ``import hover_twin`` loads
+this module and that one only: the ``hover-twin`` command imports the package before it installs its signal handling,
 and a name's heavy dependencies (numba and the compiled core, MuJoCo, Rerun, SciPy's optimisers,
 gymnasium, Dask, matplotlib) load only with the name that needs them. ``HoverEnv`` and
 ``HoverVectorEnv`` need the optional extra ``env`` (gymnasium).

@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 
 from hover_twin.controllers import policy as policy_module  # noqa: E402
 from hover_twin.controllers.mlp import N_FEATURES, write_policy  # noqa: E402
-from hover_twin.env import observation  # noqa: E402
+from hover_twin.stepping import observation  # noqa: E402
 
 OBS_SCALE = (0.03, 0.03, 0.03, 0.5, 0.5, 0.5)  # e_v (3.4 deg of error) and its rate, 1/s: a PD near the frame level has gains ~1
 ACTION_SCALE = {"virtual": (150.0, 150.0, 1000.0), "voltage": (11.0, 11.0, 11.0, 11.0)}  # V^2 (u1, u2, u3) or V

@@ -61,7 +61,7 @@ def test_the_names_are_the_objects_of_their_modules():
 def test_import_hover_twin_loads_nothing_heavy():
     loaded = modules_after("import hover_twin")
     assert not top_level(loaded) & set(HEAVY), sorted(top_level(loaded) & set(HEAVY))
-    assert [m for m in loaded if m.startswith("hover_twin")] == ["hover_twin"]
+    assert [m for m in loaded if m.startswith("hover_twin")] == ["hover_twin", "hover_twin._lazy"]
     assert "numpy" not in top_level(loaded)
 
 

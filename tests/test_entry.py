@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_array_equal
 
 from hover_twin.controllers import make_controller
-from hover_twin.core import binding, entry, loop, replay
+from hover_twin.core import binding, entry, loop, open_loop
 from hover_twin.core.batch import BatchRun
 from hover_twin.core.mujoco_c import quiet_engine
 from hover_twin.params import DisturbanceParams, FaultParams, RunConfig, ScenarioParams
@@ -76,14 +76,14 @@ def replay_arrays():
     m = plant.model
     rng = np.random.default_rng(5)
     bound = dict(
-        pointers=np.stack([replay.lane_pointers(plant, d) for d in datas]),
+        pointers=np.stack([open_loop.lane_pointers(plant, d) for d in datas]),
         sizes=binding.sizes(datas[0]),
         na=m.na,
         run_params=binding.run_params(config),
         run_state=np.zeros((LANES, loop.run_state_size(0))),
         starts=np.arange(WINDOWS, dtype=np.int64) * LENGTH,
         voltages=rng.uniform(5.0, 7.0, (WINDOWS * LENGTH, 4)),
-        rows=np.zeros((WINDOWS, LENGTH, replay.ROW_WIDTH)),
+        rows=np.zeros((WINDOWS, LENGTH, open_loop.ROW_WIDTH)),
         faults=np.zeros((WINDOWS, loop.N_FAULT)),
         done=np.zeros(WINDOWS, dtype=np.int64),
     )
@@ -154,7 +154,7 @@ def test_a_replay_through_the_wrapper_is_the_direct_call_bit_for_bit():
     _, bound, call = replay_arrays()
     b = bound
     with quiet_engine():
-        replay.replay_windows(
+        open_loop.replay_windows(
             b["pointers"], b["sizes"], b["na"], b["run_params"], b["run_state"], b["starts"], call["qpos0"], call["qvel0"],
             call["act0"], b["voltages"], b["rows"], b["faults"], b["done"],
         )  # fmt: skip

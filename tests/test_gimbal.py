@@ -300,7 +300,7 @@ def test_without_noise_the_closed_loop_on_the_gimbal_follows_the_ball_joints_run
 def test_the_replay_of_identify_from_a_gimbal_runs_state_gives_its_rows():
     from pathlib import Path
 
-    from hover_twin.core import replay
+    from hover_twin.core import open_loop
     from hover_twin.identify.rollout import Windows
     from hover_twin.logs import FlightLog
 
@@ -311,7 +311,7 @@ def test_the_replay_of_identify_from_a_gimbal_runs_state_gives_its_rows():
     w = Windows(log, config, 250, lead_in=100)
     local = np.column_stack([quat.to_euler_array(res.quat_wxyz[w.starts]), res.omega_B[w.starts]])
     rows, done = w.simulate(config.plant, local)
-    assert (done == w.length).all() and rows.shape[2] == replay.ROW_WIDTH
+    assert (done == w.length).all() and rows.shape[2] == open_loop.ROW_WIDTH
     err = quat.angle_deg_array(quat.error_array(rows[:, :, COL_QUAT].reshape(-1, 4), res.quat_wxyz[w.lead_in : w.end]))
     assert err.max() < 1e-5
     np.testing.assert_array_equal(rows[:, :, COL_VOLTAGE].reshape(-1, 4), res.voltage_V[w.lead_in : w.end])

@@ -19,7 +19,7 @@ from rerun.chunk import RrdReader
 
 from hover_twin import quat
 from hover_twin.cli import main
-from hover_twin.core import replay
+from hover_twin.core import open_loop
 from hover_twin.identify import LOG_COLUMNS, identify_plant
 from hover_twin.identify.rollout import Windows, expected_reading
 from hover_twin.run_csv import CSV_COLUMNS, write_csv
@@ -244,7 +244,7 @@ def test_replay_from_the_logged_state_gives_the_closed_loops_rows():
     w = Windows(log, config, 250, lead_in=100)
     local = np.column_stack([quat.to_euler_array(res.quat_wxyz[w.starts]), res.omega_B[w.starts]])
     rows, done = w.simulate(config.plant, local)
-    assert (done == w.length).all() and rows.shape[2] == replay.ROW_WIDTH
+    assert (done == w.length).all() and rows.shape[2] == open_loop.ROW_WIDTH
     replayed = rows[:, :, COL_QUAT].reshape(-1, 4)
     q = res.quat_wxyz[w.lead_in : w.end]
     err = quat.angle_deg_array(quat.error_array(replayed, q))

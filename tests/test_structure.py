@@ -34,7 +34,7 @@ def test_the_entry_point_module_is_light():
     assert out.strip() == ""
 
 
-DRIVERS = ("simulate", "sweep", "env", "cli", "recording", "realtime", "identify", "compare", "hil")
+DRIVERS = ("stepping", "sweep", "env", "cli", "recording", "realtime", "identify", "compare")
 
 
 def test_the_core_imports_no_driver():
@@ -58,7 +58,7 @@ def test_run_bookkeeping_is_written_once():
         text = path.read_text()
         for phrase in phrases[:4]:
             assert phrase not in text, f"{path.relative_to(ROOT)} words {phrase!r} itself (core.status.RunLog does)"
-        if path != PACKAGE / "env" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
+        if path != PACKAGE / "stepping" / "lanes.py":  # the env checks MuJoCo's clock every C periods, through Lanes.clock_fault
             assert phrases[4] not in text, f"{path.relative_to(ROOT)} checks MuJoCo's clock itself (core.status.outcome does)"
 
 
@@ -67,8 +67,9 @@ def test_the_paper_family_is_written_once():
     and the command's defaults are those."""
     import inspect
 
-    from hover_twin import gains, params
+    from hover_twin import params
     from hover_twin.cli import build_parser
+    from hover_twin.controllers import paper_gains as gains
     from hover_twin.sweep import SweepRequest, parse_angles
 
     for path in sorted(PACKAGE.rglob("*.py")):
@@ -82,24 +83,25 @@ def test_the_paper_family_is_written_once():
     assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3
 
 
-def test_the_observation_and_reward_live_in_the_env():
-    """The env's observation layout, observe and reward are hover_twin.env's (env/observation.py,
-    stepped by env/step.py), not the core's; and the package has one vector.py (the vector env)."""
+def test_the_observation_and_reward_live_in_the_stepping_layer():
+    """The observation layout, observe and reward are hover_twin.stepping's (stepping/observation.py,
+    stepped by stepping/period.py), the layer the env and the real-time server stand on, not the
+    core's; and the package has one vector module (the vector env)."""
     words = ("def observe", "def reward", "O_OBS", "O_REWARD", "W_ERROR", "N_OBS")
     for path in sorted((PACKAGE / "core").glob("*.py")):
         text = path.read_text()
         for word in words:
-            assert word not in text, f"{path.relative_to(ROOT)} holds {word!r} (the env's observation and reward live in hover_twin/env)"
-    assert [p.relative_to(ROOT) for p in PACKAGE.rglob("vector.py")] == [Path("hover_twin/env/vector.py")]
-    from hover_twin.env import observation, step
+            assert word not in text, f"{path.relative_to(ROOT)} holds {word!r} (the observation and reward live in hover_twin/stepping)"
+    assert [p.relative_to(ROOT) for p in PACKAGE.rglob("vector*.py")] == [Path("hover_twin/env/vector_env.py")]
+    from hover_twin.stepping import observation, period
 
-    assert step.observe is observation.observe and step.reward is observation.reward
+    assert period.observe is observation.observe and period.reward is observation.reward
     assert observation.N_OBS == 12 and observation.N_OUT == observation.O_REWARD + 1
 
 
 def test_the_compiled_env_side_imports_without_gymnasium():
     """serve steps the twin through the env's compiled side without the ``env`` extra: with gymnasium
-    not importable, hover_twin.env's step, observation and lanes and the real-time server import,
+    not importable, hover_twin.stepping (period, observation, lanes) and the real-time server import,
     and naming a Gymnasium class says how to install the extra."""
     code = """
 import sys

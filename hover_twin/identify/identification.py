@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import controllers
 from ..config import build_config, to_toml
-from .paper_gains import GainAnalysis, analyse, format_analysis
+from ..controllers.paper_gains import GainAnalysis, analyse, format_analysis
 from ..params import RunConfig
 from .fitting import LEVEL, FitResult
 from .parameters import ADDITIVE, FITTABLE
