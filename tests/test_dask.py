@@ -19,7 +19,7 @@ import distributed  # in the test extra: a missing one is a failure, not 8 silen
 
 from hover_twin.config import build_config
 from hover_twin.sweep import Progress, SweepRequest, SweepSettings, execute, part_path, plan, read_rows, run_sweep
-from hover_twin.sweep.dask_runner import ClusterRefused, VersionRefused, connect
+from hover_twin.sweep.dask_runner import CONNECT_TIMEOUT_S, ClusterRefused, VersionRefused, connect
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -237,13 +237,19 @@ def test_a_worker_on_another_cpu_is_named_and_its_rows_said_to_agree_to_rounding
 
 
 def test_an_unreachable_scheduler_is_one_line_exit_2_within_10_s(tmp_path):
+    """Within 10 s on an idle machine: the start-up of a process that imports what the sweep
+    imports (measured just before, so that a loaded machine does not fail the test) plus at most
+    the connect timeout and a margin."""
+    start = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import hover_twin.cli, hover_twin.sweep.dask_runner, distributed"], env=ENV, check=True, timeout=120)
+    startup_s = time.monotonic() - start
     start = time.monotonic()
     proc = subprocess.run(
         [sys.executable, "-m", "hover_twin", "sweep", "--duration", "1", "--angles", "5", "--scheduler", f"tcp://127.0.0.1:{free_port()}",
          "--out", str(tmp_path / "s.parquet")],  # fmt: skip
         cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
-    assert time.monotonic() - start < 10
+    assert time.monotonic() - start < max(10.0, startup_s + CONNECT_TIMEOUT_S + 2.0)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert proc.stderr.startswith("hover-twin: error: --scheduler: cannot reach tcp://127.0.0.1:")
     assert not list(tmp_path.iterdir())  # nothing written
