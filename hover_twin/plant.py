@@ -259,21 +259,6 @@ def gimbal_state(euler_rad: np.ndarray, omega_B: np.ndarray) -> tuple[np.ndarray
     return euler[..., ::-1].copy(), rates
 
 
-def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.ndarray:
-    """3x3 pivot block of MuJoCo's mass matrix (frame plus rotors, about the pivot, in B; of the
-    gimbal: in hinge coordinates, which depend on the attitude).
-
-    Equals ``params.mass_matrix_inertia()``; the inertia the yaw motion sees is ``params.inertia``.
-    """
-    model = plant.model
-    d = data if data is not None else mujoco.MjData(model)
-    mujoco.mj_forward(model, d)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, d, full)
-    i = plant.pivot_dof
-    return full[i : i + 3, i : i + 3].copy()
-
-
 @lru_cache(maxsize=16)
 def cached_plant(plant: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> Plant:
     """Compiled plants are immutable in use (each run gets its own MjData): every driver shares them."""

@@ -42,19 +42,6 @@ def to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, floa
 
 
 @njit(cache=True)
-def multiply(a, b) -> tuple[float, float, float, float]:
-    """Hamilton product a (x) b of two (w, x, y, z) quaternions."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-@njit(cache=True)
 def error(q, q_des) -> tuple[float, float, float, float]:
     """Error quaternion e = q_des^-1 (x) q (eq. 9-16) as (e_s, e_v1, e_v2, e_v3)."""
     qs, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -169,6 +156,20 @@ def euler_error_array(quat_wxyz: np.ndarray, quat_des_wxyz: np.ndarray) -> np.nd
 def angle_deg_array(error_wxyz: np.ndarray) -> np.ndarray:
     """Rotation angle (:func:`angle`) in degrees of (N, 4) error quaternions."""
     return _row_map(_angle_deg_rows, 0, 4, error_wxyz)
+
+
+def multiply_array(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product a (x) b of (N, 4) quat_wxyz arrays, as (N, 4)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.column_stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def to_xyzw(quat_wxyz: np.ndarray) -> np.ndarray:

@@ -162,9 +162,9 @@ def test_chunk_observers_see_each_chunk_once_in_order():
 
 
 def test_chunked_inputs_equal_one_draw_for_the_whole_run():
-    from hover_twin.core.inputs import RunInputs, run_inputs
+    from hover_twin.core.inputs import RunInputs
 
-    q_des, noise = run_inputs(SHORT)
+    q_des, noise = RunInputs(SHORT).chunk(0, SHORT.n_periods)  # one draw for the whole run
     inputs = RunInputs(SHORT)
     parts = [inputs.chunk(a, b) for a, b in [(0, 7), (7, 500), (500, 501), (501, SHORT.n_periods)]]
     np.testing.assert_array_equal(np.concatenate([p[0] for p in parts]), q_des)

@@ -32,7 +32,6 @@ from hover_twin.plant import (
     MODELS_DIR,
     ROTOR_SPIN_SIGNS,
     build_plant,
-    composite_inertia,
 )
 
 RATES = RateParams()
@@ -45,6 +44,18 @@ LAG_REACTION = dict(motor_time_constant=0.05, rotor_reaction=True)
 
 def plant_of(**kw):
     return build_plant(PlantParams(**kw), RATES)
+
+
+def composite_inertia(plant, data=None):
+    """3x3 pivot block of MuJoCo's mass matrix (frame plus rotors, about the pivot, in B; of the
+    gimbal: in hinge coordinates, which depend on the attitude)."""
+    model = plant.model
+    d = data if data is not None else mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, d, full)
+    i = plant.pivot_dof
+    return full[i : i + 3, i : i + 3].copy()
 
 
 def ball(plant):

@@ -48,7 +48,7 @@ def test_error_quaternion_is_unit_and_zero_for_equal_attitudes(q, qd):
     assert math.isclose(sum(c * c for c in e), 1.0, abs_tol=1e-12)
     assert np.allclose(quat.error(q, q), (1, 0, 0, 0), atol=1e-12)
     # e = qd^-1 (x) q: qd (x) e = q
-    qd_e = quat.multiply(qd, e)
+    qd_e = quat.multiply_array(np.array([qd]), np.array([e]))[0]
     assert np.allclose(qd_e, q, atol=1e-12)
 
 

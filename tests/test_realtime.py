@@ -48,13 +48,12 @@ def config_of(duration: float, **tables):
 def test_packets_have_the_documented_layout():
     assert struct.calcsize(STATE_FORMAT) == 32 and struct.calcsize(COMMAND_FORMAT) == 40
     assert packets.STATE.format == STATE_FORMAT and packets.COMMAND.format == COMMAND_FORMAT
-    data = packets.pack_state(7, 0.014, (-3, 5, 4096), packets.COMPLETED)
-    assert data == struct.pack(STATE_FORMAT, b"HTS1", 7, 0.014, -3, 5, 4096, 1)
+    data = struct.pack(STATE_FORMAT, b"HTS1", 7, 0.014, -3, 5, 4096, 1)  # what the server packs into its buffer
     assert packets.unpack_state(data) == packets.State(7, 0.014, (-3, 5, 4096), 1)
     assert packets.unpack_state(data[:-1]) is None and packets.unpack_state(b"XXXX" + data[4:]) is None
     cmd = packets.pack_command(9, (1.0, 2.0, 3.0, 4.5))
     assert cmd == struct.pack(COMMAND_FORMAT, b"HTC1", 9, 1.0, 2.0, 3.0, 4.5)
-    assert packets.unpack_command(cmd) == (9, (1.0, 2.0, 3.0, 4.5))
+    assert packets.COMMAND.unpack(cmd) == (b"HTC1", 9, 1.0, 2.0, 3.0, 4.5)  # what the server reads
     assert (packets.RUNNING, packets.COMPLETED, packets.FAULT, packets.INTERRUPTED) == (0, 1, 2, 3)
 
 

@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from hover_twin.config import build_config
 from hover_twin.core import binding, loop
-from hover_twin.core.actuator import effective_voltage, effective_voltages
+from hover_twin.core.actuator import effective_voltage
 from hover_twin.core.batch import group_key, run_batch
 from hover_twin.params import IDEAL_OVERRIDES, ParameterError, PlantParams, RateParams, RunConfig, ScenarioParams
 from hover_twin.plant import build_plant
@@ -276,11 +276,9 @@ def test_effective_voltage_is_sqrt_of_s_times_s_plus_c():
     for v0, c in [(V0, C), (0.0, C), (V0, 0.0), (1.7, 0.3)]:
         got = np.array([effective_voltage(v, v0, c) for v in volts])
         np.testing.assert_allclose(got, np.sqrt(curve(volts, v0, c)), rtol=1e-14, atol=0)
-        np.testing.assert_array_equal(effective_voltages(volts, v0, c), got)
     # eq. (2): V itself, bit for bit
     for v in volts:
         assert effective_voltage(v, 0.0, 0.0) == v
-    np.testing.assert_array_equal(effective_voltages(volts, 0.0, 0.0), volts)
 
 
 @pytest.mark.parametrize("rotors", [False, True], ids=["no-rotors", "default-rotors"])

@@ -62,21 +62,6 @@ def effective_voltage(voltage_V, deadzone_V, linear_V):
 
 
 @njit(cache=True)
-def _effective_rows(voltage_V, deadzone_V, linear_V, out):
-    flat_in, flat_out = voltage_V.ravel(), out.ravel()
-    for i in range(flat_in.shape[0]):
-        flat_out[i] = effective_voltage(flat_in[i], deadzone_V, linear_V)
-
-
-def effective_voltages(voltage_V: np.ndarray, deadzone_V: float, linear_V: float) -> np.ndarray:
-    """:func:`effective_voltage` of every element (for the replay's actuator states)."""
-    v = np.ascontiguousarray(np.asarray(voltage_V, dtype=np.float64))
-    out = np.empty_like(v)
-    _effective_rows(v, float(deadzone_V), float(linear_V), out)
-    return out
-
-
-@njit(cache=True)
 def _bounded_square(v):
     if v > MAX_SANE_VOLTAGE:  # NaN passes
         v = MAX_SANE_VOLTAGE

@@ -42,8 +42,3 @@ class RunInputs:
         gust = self.gust_rng.standard_normal((m * self.config.rates.substeps, 3)) if self.gust_rng is not None else np.zeros((0, 3))
         dropout = self.dropout_rng.random(m) if self.dropout_rng is not None else np.zeros(0)
         return gust, dropout
-
-
-def run_inputs(config: RunConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Reference (n, 4) and noise multipliers (n, 4) of a whole run: the rows a run sees."""
-    return RunInputs(config).chunk(0, config.n_periods)

@@ -57,10 +57,6 @@ class State(NamedTuple):
         return STATUS_NAMES.get(self.status, f"status {self.status}")
 
 
-def pack_state(k: int, time_s: float, counts, status: int = RUNNING) -> bytes:
-    return STATE.pack(STATE_MAGIC, k, time_s, int(counts[0]), int(counts[1]), int(counts[2]), status)
-
-
 def unpack_state(data: bytes | bytearray | memoryview) -> State | None:
     """The state of a packet, or None if it is not one (size, magic)."""
     if len(data) != STATE_SIZE:
@@ -76,16 +72,6 @@ def pack_command(k: int, voltages) -> bytes:
     if len(v) != 4:
         raise ValueError(f"voltages: expected 4 numbers (V1..V4), got {len(v)}")
     return COMMAND.pack(COMMAND_MAGIC, k, *v)
-
-
-def unpack_command(data: bytes | bytearray | memoryview) -> tuple[int, tuple[float, float, float, float]] | None:
-    """(period, V1..V4) of a packet, or None if it is not a command (size, magic)."""
-    if len(data) != COMMAND_SIZE:
-        return None
-    magic, k, v1, v2, v3, v4 = COMMAND.unpack(data)
-    if magic != COMMAND_MAGIC:
-        return None
-    return k, (v1, v2, v3, v4)
 
 
 LISTENING = "hover-twin serve: listening on"  # serve's line on stderr once bound: LISTENING HOST:PORT (UDP), ...

@@ -113,22 +113,6 @@ def vector_array(values: np.ndarray, rows: int, per_row: int = 1) -> pa.Array:
     return pa.Array.from_buffers(vector_type(d), rows, [None, _offsets(rows, per_row)], children=[vectors])
 
 
-class _Column:
-    """A ready list array as a column for ``send_columns`` (what ``rr.ComponentColumn`` offers)."""
-
-    __slots__ = ("descriptor", "array")
-
-    def __init__(self, descriptor: rr.ComponentDescriptor, array: pa.Array):
-        self.descriptor = descriptor
-        self.array = array
-
-    def component_descriptor(self) -> rr.ComponentDescriptor:
-        return self.descriptor
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
-
-
 @lru_cache(maxsize=None)
 def _field(entity: str, component: str) -> pa.Field:
     d = descriptor(component)

@@ -26,6 +26,7 @@ import uuid
 import numpy as np
 import rerun as rr
 
+from .. import quat
 from ..core import loop
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
@@ -76,20 +77,6 @@ def threaded_by_default() -> bool:
     runs beside the simulation. With a loop that holds the GIL a worker thread cannot run beside
     it and only adds hand-overs of the GIL: measured slower than sending inline."""
     return bool(loop.run_periods.targetoptions.get("nogil", False))
-
-
-def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise Hamilton product of (n, 4) quat_wxyz arrays."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.column_stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 def _status_level(status: ExitStatus) -> str:
@@ -287,7 +274,7 @@ class RecordingSink:
         for rotor, xyzw in zip(sc.rotors, spins):
             if rotor.rest is not None:  # body pose = rest orientation (x) hinge rotation
                 spin = np.column_stack([xyzw[:, 3], xyzw[:, :3]]).astype(float)
-                xyzw = np.ascontiguousarray(_multiply(np.broadcast_to(rotor.rest, spin.shape), spin)[:, [1, 2, 3, 0]], dtype=f32)
+                xyzw = np.ascontiguousarray(quat.multiply_array(np.broadcast_to(rotor.rest, spin.shape), spin)[:, [1, 2, 3, 0]], dtype=f32)
             rows.add(rotor.path, col.TRANSLATION, self._constant_translation(rotor.path, rotor.pos, n))
             rows.add(rotor.path, col.QUATERNION, col.vector_array(xyzw, n))
         rows.add(sc.thrust_path, col.VECTORS, col.vector_array(vectors, n, per_row=4))
