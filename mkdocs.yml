@@ -28,7 +28,10 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: sphinx
+            docstring_style: google
+            docstring_options:
+              returns_multiple_items: false  # a Returns section is one description (with shapes), not a line per value
+              warn_missing_types: false  # the types are the signature's; an unannotated argument's is in its description
             show_source: false
             show_signature_annotations: true
             separate_signature: true

@@ -121,7 +121,23 @@ def _table_values(doc: dict) -> dict[str, dict[str, Any]]:
 
 
 def build_config(doc: dict | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> RunConfig:
-    """A validated RunConfig from a parsed TOML document and per-table overrides (already typed)."""
+    """A validated RunConfig from a parsed TOML document and per-table overrides (already typed).
+
+    Args:
+        doc: A parsed TOML document (``tomllib.loads``): tables named as :class:`RunConfig`'s fields
+            (``[plant]``, ``[scenario]``, ...), every key optional, each checked against its
+            field's type; the tables of other commands (``[sweep]``, ``[env]``, ``[fit]``) are
+            accepted and left alone. None: the defaults.
+        overrides: ``{table: {key: value}}`` applied over ``doc`` (values of the field's type).
+
+    Returns:
+        The configuration; a ``[scenario] name`` other than ``"custom"`` is that preset with the
+        document's keys over it.
+
+    Raises:
+        ConfigError: An unknown table or key, a value of the wrong type or out of its range, or a
+            reference file (``scenario.name = "file"``) that cannot be used; the message names the key.
+    """
     values = _table_values(doc or {})
     for table, fields in (overrides or {}).items():
         values.setdefault(table, {}).update(fields)
@@ -180,12 +196,36 @@ def _file_tilt(scenario: ScenarioParams, plant: PlantParams, rates: RateParams) 
 
 
 def load_config(path: Path | None = None, overrides: dict[str, dict[str, Any]] | None = None) -> RunConfig:
+    """The configuration of a TOML file, as :func:`build_config` reads it.
+
+    Args:
+        path: The TOML file (None: the defaults).
+        overrides: ``{table: {key: value}}`` applied over the file's values.
+
+    Returns:
+        The validated configuration.
+
+    Raises:
+        ConfigError: The file is missing, unreadable, not UTF-8 or not TOML, or
+            :func:`build_config` refuses its contents.
+    """
     return build_config(read_toml(path) if path is not None else {}, overrides)
 
 
 def to_toml(config: RunConfig, tables: Iterable[str] | None = None, *, later_at_default: bool = True) -> str:
-    """The effective configuration as TOML text (round-trips through :func:`build_config`); ``tables``:
-    only these (in the config's order); ``later_at_default=False`` leaves out the :data:`LATER_KEYS` at their default."""
+    """The effective configuration as TOML text: ``build_config(tomllib.loads(to_toml(c))) == c``.
+
+    Args:
+        config: The configuration.
+        tables: Only these tables (written in the config's order; default: all).
+        later_at_default: ``False`` leaves out the keys of :data:`LATER_KEYS` at their default (as a
+            sweep's plan hash does, so that adding a key kept old hashes).
+
+    Returns:
+        One ``[table]`` per part of ``config`` with every ``key = value`` of it (the custom
+        scenario's own keys only for it; floats as ``repr`` gives them, so the text reads back
+        bit for bit).
+    """
 
     def fmt(value: Any) -> str:
         if isinstance(value, bool):

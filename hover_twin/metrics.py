@@ -1,5 +1,18 @@
 """Tracking and actuation figures of one run, accumulated chunk by chunk (so streamed runs of any
-length get them too)."""
+length get them too).
+
+:func:`compute` gives a run's :class:`Metrics`::
+
+    from hover_twin import metrics
+    m = metrics.compute(result)
+    print(m.max_error_deg, m.settling_time_s)
+
+The windows follow the paper: the maximum error over t >= ``MAX_ERROR_FROM_S`` (4 s, "effective
+tracking within 4 seconds"), the RMS over t >= ``RMS_ERROR_FROM_S`` (10 s); the settling time is the
+first time after which the error angle stays within ``SETTLE_BAND_DEG`` (2 deg). A figure whose
+window holds no row is NaN. :class:`MetricsAccumulator` gives the same figures chunk by chunk, as a
+streamed run (``keep_history=False``) needs them.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +34,22 @@ SETTLE_BAND_DEG = 2.0  # error angle band for the settling time
 
 @dataclass(frozen=True)
 class Metrics:
+    """The figures of one run (:func:`compute`); NaN where the window of a figure holds no row.
+
+    Attributes:
+        max_error_deg: The attitude error angle 2 acos|e_s|, deg, max over t >= ``MAX_ERROR_FROM_S``.
+        rms_error_deg: Its RMS over t >= ``RMS_ERROR_FROM_S``, deg.
+        max_axis_error_deg: (3,) |roll|, |pitch|, |yaw| Euler error, deg, max over t >= ``MAX_ERROR_FROM_S``.
+        rms_axis_error_deg: (3,) their RMS over t >= ``RMS_ERROR_FROM_S``, deg.
+        settling_time_s: The first time after which the error angle stays within
+            ``SETTLE_BAND_DEG``, s (NaN: still outside at the end).
+        min_voltage_V: The lowest applied motor voltage, V.
+        max_voltage_V: The highest applied motor voltage, V.
+        saturated_fraction: The fraction of control periods with any motor at V_max.
+        saturated_fraction_per_motor: (4,) that fraction per motor 1..4.
+        duration_s: Simulated time the rows cover, s.
+    """
+
     max_error_deg: float  # attitude error angle 2 acos|e_s|, max over t >= 4 s
     rms_error_deg: float  # RMS of the error angle over t >= 10 s
     max_axis_error_deg: tuple[float, float, float]  # |roll|, |pitch|, |yaw| Euler error, max over t >= 4 s
@@ -33,6 +62,11 @@ class Metrics:
     duration_s: float  # simulated time covered by the rows
 
     def as_dict(self) -> dict:
+        """The figures by field name (tuples for the per-axis and per-motor ones).
+
+        Returns:
+            A dict of the fields, in their order.
+        """
         return asdict(self)
 
 
@@ -53,6 +87,12 @@ _Q, _V = COL_QUAT.start, COL_VOLTAGE.start
 
 
 def initial_accumulator() -> np.ndarray:
+    """The running figures before any row.
+
+    Returns:
+        (``ACC_SIZE``,) float64, the slots ``ACC_*`` at their start values (maxima at -inf,
+        minima at +inf, sums and counts at 0, the last period outside the band at -1).
+    """
     acc = np.zeros(ACC_SIZE)
     acc[ACC_MAX_ERR] = acc[ACC_MAX_AXIS] = acc[ACC_MAX_AXIS + 1] = acc[ACC_MAX_AXIS + 2] = -math.inf
     acc[ACC_LAST_OUTSIDE] = -1.0
@@ -62,7 +102,15 @@ def initial_accumulator() -> np.ndarray:
 
 @njit(cache=True, nogil=True)  # a sweep makes rows beside the simulating thread
 def accumulate(acc, raw, quat_des_wxyz, first_period, dt):
-    """Update ``acc`` with the rows of one chunk: raw[i] is period first_period + i, at t = k dt."""
+    """Update the running figures with the rows of one chunk (compiled; releases the GIL).
+
+    Args:
+        acc: (``ACC_SIZE``,) float64 running figures (:func:`initial_accumulator`), updated in place.
+        raw: (n, columns) the chunk's rows, :attr:`~hover_twin.result.SimResult.raw`.
+        quat_des_wxyz: (n, 4) float64 the chunk's desired attitudes.
+        first_period: The run index of ``raw[0]``: row i is period k = first_period + i, at t = k dt.
+        dt: The control period, s.
+    """
     n = raw.shape[0]
     for i in range(n):
         k = first_period + i
@@ -98,7 +146,11 @@ def accumulate(acc, raw, quat_des_wxyz, first_period, dt):
 
 
 class MetricsAccumulator:
-    """Feed consecutive chunks of one run with :meth:`update`; :meth:`result` gives the figures so far."""
+    """Feed consecutive chunks of one run with :meth:`update`; :meth:`result` gives the figures so far.
+
+    Args:
+        config: The run's configuration (its control period).
+    """
 
     def __init__(self, config: RunConfig):
         self.dt = config.rates.control_dt
@@ -110,10 +162,20 @@ class MetricsAccumulator:
         return int(self.acc[ACC_ROWS])
 
     def update(self, chunk: SimResult) -> None:
+        """Take the rows of the next chunk.
+
+        Args:
+            chunk: The rows following those seen so far (its ``first_period`` says where they are).
+        """
         if chunk.n:
             accumulate(self.acc, chunk.raw, np.asarray(chunk.quat_des_wxyz, dtype=np.float64), chunk.first_period, self.dt)
 
     def result(self) -> Metrics:
+        """The figures of the rows seen so far.
+
+        Returns:
+            The figures as :func:`compute` gives them for a run of those rows.
+        """
         a = self.acc
         n = self.rows
         n_late = a[ACC_N_LATE]
@@ -144,7 +206,14 @@ class MetricsAccumulator:
 
 
 def compute(result: SimResult) -> Metrics:
-    """The figures of a run: from its rows, or its running summary when it kept only the last ones."""
+    """The figures of a run: from its rows, or its running summary when it kept only the last ones.
+
+    Args:
+        result: A run (:func:`~hover_twin.core.simulation.simulate`), or a chunk of one.
+
+    Returns:
+        Its tracking and actuation figures.
+    """
     if result.summary is not None:
         return result.summary
     acc = MetricsAccumulator(result.config)

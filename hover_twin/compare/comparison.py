@@ -88,6 +88,18 @@ def controller_warning(config: RunConfig, log: FlightLog) -> str | None:
 
 @dataclass(frozen=True)
 class Comparison:
+    """The twin against a rig's log (:func:`compare_log`); n is the rows both have.
+
+    Attributes:
+        log: The rig's log.
+        config: The replay's configuration (the base on the log's references, from its first attitude).
+        twin: The closed-loop run of the replay.
+        from_s: The start of the held-out part, s from the log's start.
+        difference_deg: (n, 3) twin minus rig encoder angles, roll, pitch, yaw (yaw wrapped), deg.
+        controller_voltage_V: (n, 4) the twin's controller fed the logged angles, V.
+        predictions: The open-loop predictions, one per horizon.
+    """
+
     log: FlightLog
     config: RunConfig  # the replay's
     twin: SimResult
@@ -98,26 +110,52 @@ class Comparison:
 
     @property
     def time_s(self) -> np.ndarray:
+        """(n,) time from the log's start, s."""
         return self.log.time_s[: self.difference_deg.shape[0]] - self.log.time_s[0]
 
     @property
     def held_out(self) -> np.ndarray:
+        """(n,) bool: the rows at or after ``from_s``."""
         return self.time_s >= self.from_s - 1e-9
 
     def rms_deg(self, held_out: bool = False) -> np.ndarray:
+        """The RMS of the twin-minus-rig angles.
+
+        Args:
+            held_out: Over the held-out rows only (else over all).
+
+        Returns:
+            (3,) roll, pitch, yaw, deg (NaN over no rows).
+        """
         d = self.difference_deg
         return rms(d[self.held_out] if held_out else d)
 
     def max_deg(self, held_out: bool = False) -> np.ndarray:
+        """The largest |twin - rig| angle.
+
+        Args:
+            held_out: Over the held-out rows only (else over all).
+
+        Returns:
+            (3,) roll, pitch, yaw, deg (NaN over no rows).
+        """
         d = self.difference_deg
         return peak(d[self.held_out] if held_out else d)
 
     def controller_rms_V(self) -> np.ndarray:
-        """Per rotor: the twin's controller on the logged angles against the logged voltages."""
+        """The twin's controller on the logged angles against the logged voltages.
+
+        Returns:
+            (4,) RMS difference per rotor, V.
+        """
         return rms(self.controller_voltage_V - self.log.voltage_V)
 
     def zero_voltage_fraction(self) -> tuple[float, float]:
-        """(rig, twin) share of the motor-periods at exactly 0 V."""
+        """How often a motor sat at exactly 0 V.
+
+        Returns:
+            The share of the motor-periods at 0 V of the rig and of the twin, as (rig, twin).
+        """
         n = self.difference_deg.shape[0]
         return float((self.log.voltage_V[:n] == 0).mean()), float((self.twin.voltage_V[:n] == 0).mean())
 
@@ -126,7 +164,25 @@ def compare_log(
     log: FlightLog, base: RunConfig, *, controller: str | None = None, from_s: float = 0.0,
     horizons_s: tuple[float, ...] = DEFAULT_HORIZONS_S, model_path=None,
 ) -> Comparison:  # fmt: skip
-    """Replay ``log`` on the twin of ``base`` in closed loop and open loop; see :class:`Comparison`."""
+    """Replay ``log`` on the twin of ``base`` in closed loop and open loop; see :class:`Comparison`.
+
+    Args:
+        log: The rig's log, with its references (``desired_deg``).
+        base: The twin: plant, sensor and the controller the rig ran (its gains, bias, limits).
+        controller: Another controller name to replay with (default: the config's).
+        from_s: The start of the held-out part, s from the log's start (the part a fit did not see).
+        horizons_s: The open-loop prediction horizons, s (:func:`~.prediction.predict`).
+        model_path: The MJCF to run on (default: the packaged one).
+
+    Returns:
+        The closed-loop run (``twin``) on the log's references from its first attitude, the
+        twin-minus-rig encoder angles (``difference_deg``, (n, 3) deg), the twin's controller fed
+        the logged angles (``controller_voltage_V``, (n, 4) V), and one open-loop
+        :class:`~.prediction.Prediction` per horizon.
+
+    Raises:
+        hover_twin.logs.LogError: The log has no references (desired angles) to replay.
+    """
     config = replay_config(base, log, controller)
     plant = cached_plant(config.plant, config.rates, model_path or DEFAULT_MODEL)
     twin = simulate(config, plant=plant)

@@ -180,8 +180,25 @@ def run_batch(
     plants: Sequence[Plant] | None = None,
     progress: ProgressFn | None = None,
 ) -> list[SimResult]:
-    """Results of ``configs`` in their order, advanced in batches of at most ``max_batch`` runs
-    of one :func:`group_key` each; ``nthread`` threads (0: one per core)."""
+    """Many closed-loop runs, each bit for bit what :func:`~hover_twin.core.simulation.simulate` gives it alone.
+
+    Runs of one structure (:func:`group_key`: plant structure, rates, duration, encoder, controller)
+    advance together, in batches of at most ``max_batch``, in threads of the compiled core; a run
+    that faults stops there with its status while the others go on.
+
+    Args:
+        configs: The runs (a sequence of nsim :class:`~hover_twin.params.RunConfig`).
+        nthread: Threads of the compiled core (0: one per core).
+        max_batch: Runs advanced together at most; memory per run is about
+            n_periods x (``N_STATE_COLS`` + signals + 8) x 8 bytes.
+        plants: One compiled model per config (default: each config's own, shared where equal).
+        progress: Called as ``progress(periods)`` after each chunk with the number of periods just
+            advanced (per run).
+
+    Returns:
+        The runs' results (:class:`~hover_twin.result.SimResult`), one per config in the order of
+        ``configs``; each holds every row its run made ((n, columns), n up to its ``n_periods``).
+    """
     configs = list(configs)
     plants = list(plants) if plants is not None else None
     groups: dict[tuple, list[int]] = {}

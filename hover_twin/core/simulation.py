@@ -57,9 +57,32 @@ def simulate(
 ) -> SimResult:
     """Run one closed loop and return its result; a fault of the run ends it with a status, not an exception.
 
-    ``controller`` defaults to the config's (``[controller] name``). ``on_chunk`` is an observer or
-    a sequence of them. ``keep_history=None`` keeps every row for runs up to
-    KEEP_HISTORY_MAX_PERIODS periods.
+    The run lasts ``config.n_periods`` control periods (``scenario.duration`` at ``rates.control_hz``);
+    physics steps at ``rates.physics_hz`` in between. The same config gives the same rows, bit for
+    bit, alone or in :func:`~hover_twin.core.batch.run_batch`.
+
+    Args:
+        config: The run: plant, actuator, sensor, rates, scenario, controller, disturbance, faults.
+        plant: The compiled MuJoCo model to run on (default: the one the config's ``plant`` and
+            ``rates`` build, shared by every run that has them).
+        controller: A controller object to use instead of the config's ``[controller]``: a compiled
+            one, or any object with the :class:`~hover_twin.controllers.base.Controller` protocol
+            (``control(q_meas_wxyz, q_des_wxyz)`` returning the command), run once per period.
+        on_chunk: An observer, or a sequence of them, called after each chunk as
+            ``observer(chunk, k0, k1)``: ``chunk`` a :class:`~hover_twin.result.SimResult` of just
+            rows ``k0..k1-1`` (its ``first_period`` is ``k0``). A
+            :class:`~hover_twin.files.WriteFailed` it raises ends the run as ``OUTPUT_ERROR``.
+        chunk_periods: Periods per chunk (default: one second of periods).
+        keep_history: Keep every row in the result (``True``) or only the last chunk's, with the
+            metrics accumulated over all of them in ``summary`` (``False``); ``None``: keep them
+            for runs of up to ``KEEP_HISTORY_MAX_PERIODS`` (300,000) periods.
+
+    Returns:
+        The run's rows (``raw``: (n, ``N_STATE_COLS`` + number of controller signals), one per
+        control period run; n is ``config.n_periods`` for a completed run with history kept, fewer
+        for a run that stopped) and its :class:`~hover_twin.result.ExitStatus`: ``COMPLETED``, or
+        the fault (``DIVERGED``, ``CONTROLLER_FAULT``, ``PHYSICS_FAULT``, ``OUTPUT_ERROR``) or
+        ``INTERRUPTED`` (a KeyboardInterrupt) that ended it, with its ``message``.
     """
     plant = plant if plant is not None else cached_plant(config.plant, config.rates)
     ctl = controller if controller is not None else make_controller(config)

@@ -65,25 +65,39 @@ def info_of(o: np.ndarray, status: ExitStatus = COMPLETED) -> dict[str, Any]:
 class HoverEnv(gym.Env):
     """The 3 DOF Hover twin as a Gymnasium environment: one step = one control period.
 
-    ``config``: a TOML file (every key optional, as ``hover-twin run --config``; its ``[env]``
-    table holds the reward weights), a :class:`~hover_twin.params.RunConfig`, or None (the
-    defaults). ``scenario``, ``duration``, ``initial_euler_deg``: as ``hover-twin run``'s
-    --scenario, --duration, --initial-euler; ``overrides``: any table's values
-    (``{"faults": {"sensor_delay_periods": 2}}``); ``env``: reward weights (:class:`EnvParams`
-    or a mapping of its fields). ``action``: "voltage" (the four motor voltages, V) or "virtual"
-    (u of eq. 5, V^2, turned into voltages by eq. 6). ``rrd``: record every episode to Rerun
-    (the first to this path, episode i >= 1 to ``<stem>-<i><suffix>``; a file is complete when
-    its episode ends, or at reset() or close() for an unfinished one). ``model``: the MJCF
-    (default: the packaged one). The config's ``[controller]`` is not used: the agent is the
-    controller.
+    The config's ``[controller]`` is not used: the agent is the controller. An episode is the run
+    ``hover-twin run`` makes of the config, with the agent's action as the command of each period.
 
-    Observation (float64, 12): the measured quat_wxyz the period's controller gets (quantised,
-    noisy, delayed and dropped out as configured), the desired quat_wxyz and d q_des/dt (1/s), all
-    at the start of the period the next action is applied in. ``info``: the true quat_wxyz and
-    omega_B (rad/s) at that time, the error angle (deg), ``time_s``, the applied voltages and
-    saturation mask (bit i: motor i + 1 at V_max) of the period just run, and the run's
-    :class:`~hover_twin.result.ExitStatus` (``message`` too when the episode ends; ``seed`` at a
-    reset). Actions are used at the precision given: a float64 action is not rounded to float32.
+    Observation (float64, shape (12,)): the measured quat_wxyz the period's controller gets
+    (quantised, noisy, delayed and dropped out as configured), the desired quat_wxyz and d q_des/dt
+    (1/s), all at the start of the period the next action is applied in. ``info``: the true
+    ``quat_wxyz`` (4,) and ``omega_B`` ((3,), rad/s) at that time, ``error_angle_deg``, ``time_s``, the
+    applied ``voltage_V`` (4,) and ``saturation_mask`` (bit i: motor i + 1 at V_max) of the period
+    just run, and the run's ``status`` (:class:`~hover_twin.result.ExitStatus`; ``message`` too when
+    the episode ends; ``seed`` at a reset). Actions are used at the precision given: a float64
+    action is not rounded to float32.
+
+    Args:
+        config: A TOML file (every key optional, as for ``hover-twin run``; its ``[env]`` table
+            holds the reward weights), a :class:`~hover_twin.params.RunConfig`, or None (the defaults).
+        scenario: A scenario preset over the config's (``"pitch"``, ``"roll"``, ...).
+        duration: The episode's length, s (its truncation).
+        initial_euler_deg: (3,) the initial roll, pitch, yaw, deg.
+        overrides: Any table's values over the config (``{"faults": {"sensor_delay_periods": 2}}``).
+        action: ``"voltage"``: the action is the four motor voltages V1..V4, V, shape (4,) in
+            [0, V_max]; ``"virtual"``: u of eq. (5), V^2, shape (3,), turned into voltages by eq. (6).
+        env: Reward weights: :class:`~hover_twin.env.settings.EnvParams` or a mapping of its
+            fields (over the config's ``[env]``).
+        rrd: Record every episode to Rerun: the first to this path, episode i >= 1 to
+            ``<stem>-<i><suffix>``; a file is complete when its episode ends, or at ``reset()`` or
+            ``close()`` for an unfinished one.
+        model: The MJCF file (default: the packaged one).
+        render_mode: Must be None: the environment records to Rerun instead (``rrd``).
+
+    Raises:
+        ValueError: An unknown ``action``, a ``render_mode``.
+        hover_twin.config.ConfigError: The config file or a value of it is refused.
+        hover_twin.plant.ModelError: ``model`` does not load as the hover test bed.
     """
 
     metadata = {"render_modes": []}
@@ -120,9 +134,20 @@ class HoverEnv(gym.Env):
     # -- the episode ---------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """A new episode. ``seed``: the run's ``sensor.seed`` (the streams of ``hover-twin run
-        --seed``); without one, the first episode uses the config's seed and later ones seeds drawn
-        from the generator it seeded. ``options``: ``{"initial_euler_deg": (roll, pitch, yaw)}``."""
+        """Start a new episode.
+
+        Args:
+            seed: The episode's ``sensor.seed`` (the streams of ``hover-twin run`` with that
+                seed); None: the first episode uses the config's seed, later ones seeds drawn from
+                the generator it seeded.
+            options: ``{"initial_euler_deg": (roll, pitch, yaw)}``, deg, for this episode.
+
+        Returns:
+            ``(observation, info)``: the (12,) observation at t = 0 and the info (with ``seed``).
+
+        Raises:
+            ValueError: An unknown key in ``options``.
+        """
         if seed is None and self._np_random is None:
             seed = self.config.sensor.seed
         super().reset(seed=seed)
@@ -141,6 +166,22 @@ class HoverEnv(gym.Env):
         return o[O_OBS : O_OBS + N_OBS], info
 
     def step(self, action):
+        """Run one control period with ``action`` as its command.
+
+        Args:
+            action: (4,) voltages V1..V4, V, or (3,) u, V^2 (see ``action`` of the constructor);
+                any array-like, used at its precision.
+
+        Returns:
+            ``(observation, reward, terminated, truncated, info)``: the (12,) observation at the
+            start of the next period; the reward of the period (weights ``env``); ``terminated``
+            when the run faulted (the status in ``info``), ``truncated`` when it reached its
+            duration.
+
+        Raises:
+            ValueError: An action of the wrong shape.
+            RuntimeError: A step after the episode ended, before ``reset()``.
+        """
         if type(action) is not np.ndarray or action.ndim != 1 or (action.dtype is not F32 and action.dtype is not F64):
             action = self._as_action(action)
         code = self._step(*self._args, action)
@@ -193,6 +234,7 @@ class HoverEnv(gym.Env):
         return o[:N_OBS], o.item(O_REWARD), terminated, truncated, info
 
     def close(self):
+        """End the environment: an unfinished episode's recording is completed as interrupted."""
         self._end_recording(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")
         super().close()
         self._raise_recording_error()

@@ -39,9 +39,9 @@ if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
 
 class HoverVectorEnv(VectorEnv):
     """``num_envs`` environments of :class:`~hover_twin.env.HoverEnv` (same arguments), each on its
-    own MjData, stepped by one call of the compiled core that runs them in ``prange`` threads
-    (``nthread``: how many, 0 = one per core). ``rrd``: record the episodes of environment
-    ``record_env`` (default 0) to Rerun, as HoverEnv records its own (one file per episode).
+    own MjData, stepped by one call of the compiled core that runs them in ``prange`` threads.
+    Observations are (num_envs, 12), actions (num_envs, 4) voltages or (num_envs, 3) u, rewards,
+    ``terminated`` and ``truncated`` (num_envs,).
 
     Autoreset (``metadata["autoreset_mode"]`` = NEXT_STEP, Gymnasium 1.x's default): the step that
     ends an episode returns its last observation with terminated or truncated; the next step
@@ -55,6 +55,28 @@ class HoverVectorEnv(VectorEnv):
 
     ``infos``: the keys of HoverEnv's info as arrays over the environments, each with its
     ``_key`` mask (``message`` where an episode ended, ``seed`` where one began).
+
+    Args:
+        num_envs: How many environments (>= 1).
+        config: As :class:`~hover_twin.env.HoverEnv`'s, for all of them.
+        scenario: As HoverEnv's.
+        duration: As HoverEnv's.
+        initial_euler_deg: As HoverEnv's.
+        overrides: As HoverEnv's.
+        action: As HoverEnv's.
+        env: As HoverEnv's.
+        rrd: Record the episodes of environment ``record_env`` to Rerun, as HoverEnv records its own
+            (one file per episode).
+        record_env: The environment recorded (0..num_envs - 1).
+        model: As HoverEnv's.
+        nthread: Threads of the compiled core (0: one per core).
+        render_mode: Must be None, as HoverEnv's.
+
+    Raises:
+        ValueError: An unknown ``action``, a ``render_mode``, ``num_envs`` or ``record_env`` out
+            of range.
+        hover_twin.config.ConfigError: The config file or a value of it is refused.
+        hover_twin.plant.ModelError: ``model`` does not load as the hover test bed.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -119,7 +141,19 @@ class HoverVectorEnv(VectorEnv):
         return episode_seed
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
-        """Every environment anew (see the class for the seeds); ``options`` as HoverEnv's, for all."""
+        """Every environment anew.
+
+        Args:
+            seed: One seed s (environment i gets s + i), one per environment, or None (see the
+                class for the seeds).
+            options: As :meth:`HoverEnv.reset <hover_twin.env.hover_env.HoverEnv.reset>`'s, for all.
+
+        Returns:
+            ``(observations, infos)``: (num_envs, 12) and the infos (with ``seed``).
+
+        Raises:
+            ValueError: A list of seeds not one per environment, an unknown key in ``options``.
+        """
         n = self.num_envs
         if seed is None:
             seeds = [None] * n if self._started else [self.config.sensor.seed + i for i in range(n)]
@@ -144,6 +178,20 @@ class HoverVectorEnv(VectorEnv):
     # -- steps ---------------------------------------------------------------------------------
 
     def step(self, actions):
+        """One control period of every environment (an environment whose episode ended at the
+        last step begins anew instead: its action is ignored).
+
+        Args:
+            actions: (num_envs, 4) voltages or (num_envs, 3) u, as the ``action`` kind says.
+
+        Returns:
+            ``(observations, rewards, terminated, truncated, infos)``: (num_envs, 12), (num_envs,)
+            each, and the infos.
+
+        Raises:
+            ValueError: Actions of the wrong shape.
+            RuntimeError: A step before ``reset()``.
+        """
         if type(actions) is not np.ndarray or (actions.dtype is not F32 and actions.dtype is not F64):
             actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != self._action_shape:
@@ -254,6 +302,12 @@ class HoverVectorEnv(VectorEnv):
         return infos
 
     def close_extras(self, **kwargs):
+        """End the environments (Gymnasium's ``close`` calls it): an unfinished recorded episode is
+        completed as interrupted.
+
+        Args:
+            **kwargs: Gymnasium's, unused.
+        """
         recorder = self.recorder
         if recorder is not None and self.lanes is not None:
             recorder.end(ExitStatus.INTERRUPTED, "the episode was left unfinished (close)")

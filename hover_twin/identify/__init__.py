@@ -1,5 +1,15 @@
 """Fitting the twin's plant to a recorded run (``hover-twin identify``).
 
+:func:`identify_plant` (also ``hover_twin.identify_plant``) reads and checks a log, fits the chosen
+``[plant]`` keys to it and gives an :class:`Identification`: the estimates with their 95 %
+intervals, the fitted config, and its report::
+
+    import hover_twin as ht
+
+    ident = ht.identify_plant("rig-log/", ht.load_config("rig.toml"))
+    print(ht.identify.format_report(ident))
+    print(ht.identify.plant_toml(ident))     # the [plant] table of the fitted twin
+
 One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CSV or a QUARC folder):
 
 - :mod:`.log`: the checks of a log (sampling, length, excitation);
@@ -8,8 +18,14 @@ One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CS
   (:mod:`hover_twin.core.open_loop`), the encoders' expected reading, the residual;
 - :mod:`.fitting`: the open-loop fit: least_squares in two stages, 95 % intervals from the Jacobian;
 - :mod:`.closed_loop`: the closed-loop fit of a rig's log (its controller on its references);
-- :mod:`.report`: the printed report, Lambda and condition (43) of the fitted plant, the [plant] TOML;
-- :mod:`.overlay`: the Rerun recording of measured and re-simulated angles.
+  :mod:`.joint`: several logs of one rig fitted together;
+- :mod:`.selection`: the keys a log supports, chosen by blocked cross-validation (``keys="auto"``);
+- :mod:`.identification`: the result, the printed report, Lambda and condition (43) of the fitted
+  plant, the ``[plant]`` TOML;
+- :mod:`.record`: the ``[fit]`` table a prediction band draws from; :mod:`.design`: the experiment
+  that would shrink the intervals most;
+- :mod:`.overlay`: the Rerun recording of measured and re-simulated angles;
+  :mod:`.blas`: one BLAS thread while the fit's linear algebra runs.
 """
 
 from __future__ import annotations
@@ -97,17 +113,40 @@ def identify_plant(
     also: tuple[Path | FlightLog, ...] = (),
     undetermined: str = "refuse",
 ) -> Identification:
-    """Read and check the log, fit ``keys`` of ``config.plant`` to it; LogError, FitError on failure.
+    """Read and check the log, fit ``keys`` of ``config.plant`` to it.
 
-    ``method``: "open-loop" (the logged voltages replayed in windows, :mod:`.fitting`) or "closed-loop"
-    (the config's controller on the log's references, :mod:`.closed_loop`); by default closed loop for
-    a QUARC folder. ``keys`` default to :data:`RIG_KEYS` for a QUARC folder, :data:`DEFAULT_KEYS` else;
-    ``keys = "auto"``: the key set that predicts the log's held-out parts best (:mod:`.selection`, closed
-    loop, one log; ``progress(done, total, label)`` follows it; components the log leaves open are fixed and
-    named in the selection). ``fit_s``: fit only the log's first seconds (the rest is then for ``compare
-    --from``). ``also``: more logs of the same rig, fitted together with the first (closed loop).
-    ``undetermined``: "refuse" a key whose 95 % interval exceeds +/-100 % of its magnitude (LogError), or
-    "drop" it, fit the others and list its components in :attr:`Identification.undetermined`."""
+    Args:
+        path: The log: a QUARC folder, the twin's CSV, or a :class:`FlightLog` already read.
+        config: The twin to fit: its plant is the start and holds the keys not fitted; its
+            controller is the one the rig ran (closed loop).
+        keys: The ``[plant]`` keys to fit (a vector key fits each component); default
+            :data:`RIG_KEYS` for a QUARC folder, :data:`DEFAULT_KEYS` else; ``"auto"``: the key set
+            that predicts the log's held-out parts best (:mod:`.selection`; closed loop, one log;
+            components the log leaves open are fixed and named in the selection).
+        method: ``"open-loop"`` (the logged voltages replayed in windows, :mod:`.fitting`) or
+            ``"closed-loop"`` (the config's controller on the log's references,
+            :mod:`.closed_loop`); default: closed loop for a QUARC folder, open loop else.
+        window_s: The open-loop fit's window length, s.
+        fit_s: Fit only the log's first seconds (the rest is then held out for a comparison).
+        model_path: The MJCF the open-loop replay runs on.
+        progress: Called as ``progress(done, total, label)`` while ``keys="auto"`` searches.
+        also: More logs of the same rig, fitted together with the first (closed loop).
+        undetermined: ``"refuse"`` a key whose 95 % interval exceeds +/-100 % of its magnitude
+            (LogError), or ``"drop"`` it, fit the others and list its components in
+            :attr:`Identification.undetermined`.
+
+    Returns:
+        The fit (``result``: names, estimates, 95 % half widths; (m,) each for m fitted
+        components), the base config and the fitted one (``fitted``), the log, and the components
+        left out.
+
+    Raises:
+        LogError: The log cannot be read, is not sampled at the control rate, is too short or does
+            not excite the keys, has no references for a closed-loop fit, or does not determine a
+            key (``undetermined="refuse"``).
+        FitKeyError: An unknown or refused key set, or ``"auto"`` without the closed-loop method.
+        FitError: The fit did not converge, or its replay left the physical range at the optimum.
+    """
     log = path if isinstance(path, FlightLog) else read_log(path)
     others = tuple(a if isinstance(a, FlightLog) else read_log(a) for a in also)
     method = method or default_method(log)

@@ -31,7 +31,20 @@ __all__ = [
 
 
 def read_log(path: Path) -> FlightLog:
-    """Time, voltages, measured angles (and the desired ones where the log has them) of a CSV or a QUARC folder."""
+    """Read a recorded log: the twin's CSV or a rig's QUARC folder.
+
+    Args:
+        path: A folder (a QUARC log, :func:`read_quarc`) or a CSV file (the twin's ``--csv`` columns,
+            :data:`LOG_COLUMNS`).
+
+    Returns:
+        Time, voltages, measured angles (and the desired ones where the log has them), in the
+        twin's conventions.
+
+    Raises:
+        LogError: The log cannot be used: missing, unreadable, columns missing, not uniformly
+            sampled; the message names the file and the problem.
+    """
     path = Path(path)
     return read_quarc(path) if path.is_dir() else read_csv_log(path)
 

@@ -17,7 +17,16 @@ class LogError(ValueError):
 class FlightLog:
     """Uniformly sampled rows in the twin's conventions (rotor order, yaw sign, degrees): row k holds
     the measured angles at t_k and the voltages held over [t_k, t_k+1). A reference-only log has
-    no voltages or measured angles (NaN)."""
+    no voltages or measured angles (NaN).
+
+    Attributes:
+        path: The file or folder it was read from.
+        time_s: (n,) sample times, s, strictly increasing.
+        voltage_V: (n, 4) motor voltages V1..V4 (the twin's rotor order), V.
+        angles_deg: (n, 3) measured roll, pitch, yaw, deg (yaw as logged, wrapped).
+        desired_deg: (n, 3) desired roll, pitch, yaw, deg, where the log has them; else None.
+        source: ``"csv"`` (the twin's own CSV) or ``"quarc"`` (a rig's QUARC folder).
+    """
 
     path: Path
     time_s: np.ndarray  # (n,)
@@ -28,6 +37,7 @@ class FlightLog:
 
     @property
     def n(self) -> int:
+        """Number of rows."""
         return self.time_s.shape[0]
 
     @property
@@ -37,6 +47,7 @@ class FlightLog:
 
     @property
     def duration_s(self) -> float:
+        """n times the sample interval, s."""
         return self.n * self.dt
 
     @property
@@ -46,7 +57,14 @@ class FlightLog:
         return np.column_stack([s[:, 3] - s[:, 1], s[:, 2] - s[:, 0], s[:, 0] - s[:, 1] + s[:, 2] - s[:, 3]])
 
     def head(self, seconds: float) -> "FlightLog":
-        """The rows with t - t_0 < seconds (a fit on the first part of a log)."""
+        """The first part of the log (a fit on it, a comparison on the rest).
+
+        Args:
+            seconds: How much of it, s from its first sample.
+
+        Returns:
+            The rows with t - t_0 < seconds.
+        """
         keep = self.time_s - self.time_s[0] < seconds - 1e-9
         return FlightLog(
             self.path, self.time_s[keep], self.voltage_V[keep], self.angles_deg[keep],

@@ -119,7 +119,21 @@ def _is_hdf5(path: Path) -> bool:
 
 
 def read_quarc(folder: Path) -> FlightLog:
-    """The seven files of a QUARC folder as one log in the twin's conventions."""
+    """The seven files of a QUARC folder as one log in the twin's conventions.
+
+    Args:
+        folder: The folder of QUARC's To-Workspace MAT files (:data:`QUARC_FILES`: three angle
+            files of (time, desired, measured) rows and four voltage files of (time, voltage)
+            rows; a ``log-map.toml`` in it may name other files and variables).
+
+    Returns:
+        The log with ``source = "quarc"``: the rig's motors mapped onto the twin's rotors 1..4 and
+        the yaw sign onto the twin's; the desired angles included.
+
+    Raises:
+        LogError: Not a folder, a file missing or unreadable, a bad ``log-map.toml``, or files
+            of different lengths or sample times.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise LogError(f"{folder}: no such folder")

@@ -49,11 +49,19 @@ class ServerSilent(TimeoutError):
 
 
 class Client:
-    """A UDP socket connected to a server (``"HOST:PORT"`` or (host, port)); only its packets reach it.
+    """A UDP socket connected to a server; only its packets reach it.
 
-    ``timeout_s``: the longest wait for a state packet once the run has begun (:class:`ServerSilent`
-    after it). Iterate :meth:`states` and :meth:`send` a command for each; the final packet (the
-    run's status) is in :attr:`final` afterwards.
+    Iterate :meth:`states` and :meth:`send` a command for each; the final packet (the run's
+    status) is in ``final`` afterwards. Use it in a ``with`` block (the socket is closed at its end).
+
+    Args:
+        server: ``"HOST:PORT"`` or (host, port) of ``hover-twin serve``.
+        timeout_s: The longest wait for a state packet once the run has begun, s
+            (:class:`ServerSilent` after it).
+
+    Raises:
+        ValueError: ``server`` is not HOST:PORT.
+        OSError: The host does not resolve.
     """
 
     def __init__(self, server: str | tuple[str, int] = (DEFAULT_HOST, DEFAULT_PORT), *, timeout_s: float = 5.0):
@@ -78,10 +86,21 @@ class Client:
         self.close()
 
     def close(self) -> None:
+        """Close the socket."""
         self.sock.close()
 
     def start(self, wait_s: float = 10.0) -> State:
-        """Introduce this client (the hello, repeated) until the first state packet comes; returns it."""
+        """Introduce this client (the hello, repeated) until the first state packet comes.
+
+        Args:
+            wait_s: How long to wait for it, s.
+
+        Returns:
+            The first state packet (also the final one if the run has already ended).
+
+        Raises:
+            ServerSilent: No state packet within ``wait_s``.
+        """
         end = time.monotonic() + wait_s
         while True:
             left = end - time.monotonic()
@@ -103,7 +122,17 @@ class Client:
                 return state
 
     def receive(self, timeout_s: float | None = None) -> State | None:
-        """The next state packet (None for anything else that came); :class:`ServerSilent` after ``timeout_s``."""
+        """The next packet.
+
+        Args:
+            timeout_s: How long to wait, s (default: the client's ``timeout_s``).
+
+        Returns:
+            The state packet, or None for anything else that came (a wrong size or magic).
+
+        Raises:
+            ServerSilent: Nothing came within ``timeout_s``.
+        """
         self.sock.settimeout(self.timeout_s if timeout_s is None else timeout_s)
         try:
             n = self.sock.recv_into(self._packet)
@@ -117,7 +146,18 @@ class Client:
         return State(k, t, (roll, pitch, yaw), status)
 
     def states(self, wait_s: float = 10.0) -> Iterator[State]:
-        """The running states, from the first (:meth:`start` if not done yet) to the final packet (then in :attr:`final`)."""
+        """The running states, from the first (:meth:`start` if not done yet) to the final packet.
+
+        Args:
+            wait_s: How long :meth:`start` waits for the first, s.
+
+        Yields:
+            One state per control period while the run runs; the final packet (the run's status)
+            is then in ``final``.
+
+        Raises:
+            ServerSilent: The server fell silent (no packet within ``timeout_s``).
+        """
         state = self.first if self.first is not None else self.start(wait_s)
         self.first = None
         while True:
@@ -129,25 +169,49 @@ class Client:
             state = self.receive()
 
     def send(self, k: int, voltages) -> None:
-        """The command answering period ``k``: V1..V4, volts, the twin's rotor order."""
+        """Send the command answering period ``k``.
+
+        Args:
+            k: The period of the state packet it answers (``state.k``).
+            voltages: V1..V4, V, in the twin's rotor order (the server limits them to [0, V_max]).
+        """
         v1, v2, v3, v4 = voltages
         COMMAND.pack_into(self._command, 0, COMMAND_MAGIC, k, v1, v2, v3, v4)
         self.sock.send(self._command)
 
 
 def connect(server: str | tuple[str, int] = (DEFAULT_HOST, DEFAULT_PORT), *, timeout_s: float = 5.0) -> Client:
-    """A :class:`Client` of the server at ``server`` (use it in a ``with`` block)."""
+    """A :class:`Client` of the server at ``server`` (use it in a ``with`` block).
+
+    Args:
+        server: ``"HOST:PORT"`` or (host, port) of ``hover-twin serve``.
+        timeout_s: The longest wait for a state packet once the run has begun, s.
+
+    Returns:
+        The client, its socket connected (UDP: nothing is sent until :meth:`Client.start`).
+    """
     return Client(server, timeout_s=timeout_s)
 
 
 class Measurement:
-    """The measured quat_wxyz of state packets, rebuilt as the twin's sensor forms it (sign continuous)."""
+    """The measured quat_wxyz of state packets, rebuilt as the twin's sensor forms it (sign continuous).
+
+    Feed it every packet's counts in order: the sign of each quaternion follows the last one's.
+    """
 
     def __init__(self):
         self.q_wxyz = initial_measurement()
         self._ones = np.ones(4)
 
     def update(self, counts) -> np.ndarray:
+        """The measurement of the next packet.
+
+        Args:
+            counts: (3,) encoder counts roll, pitch, yaw (``state.counts``).
+
+        Returns:
+            (4,) the measured quat_wxyz (this object's own array, updated in place by the next call).
+        """
         rebuild(counts[0] * RESOLUTION_RAD, counts[1] * RESOLUTION_RAD, counts[2] * RESOLUTION_RAD, self._ones, self.q_wxyz)
         return self.q_wxyz
 

@@ -36,7 +36,14 @@ assert STATE_SIZE == 32 and COMMAND_SIZE == 40
 
 
 class State(NamedTuple):
-    """A decoded state packet."""
+    """A decoded state packet.
+
+    Attributes:
+        k: The control period (uint32).
+        time_s: Its time t_k, s.
+        counts: Encoder counts roll, pitch, yaw (``COUNTS_PER_REV`` per revolution, zero at level).
+        status: ``RUNNING``, ``COMPLETED``, ``FAULT`` or ``INTERRUPTED``.
+    """
 
     k: int
     time_s: float
@@ -50,15 +57,24 @@ class State(NamedTuple):
 
     @property
     def running(self) -> bool:
+        """Whether the run goes on (a command is expected)."""
         return self.status == RUNNING
 
     @property
     def status_name(self) -> str:
+        """The status as a word: running, completed, fault, interrupted."""
         return STATUS_NAMES.get(self.status, f"status {self.status}")
 
 
 def unpack_state(data: bytes | bytearray | memoryview) -> State | None:
-    """The state of a packet, or None if it is not one (size, magic)."""
+    """Decode a state packet.
+
+    Args:
+        data: A received packet.
+
+    Returns:
+        The state, or None if it is not one (its size or magic).
+    """
     if len(data) != STATE_SIZE:
         return None
     magic, k, t, roll, pitch, yaw, status = STATE.unpack(data)
@@ -68,6 +84,18 @@ def unpack_state(data: bytes | bytearray | memoryview) -> State | None:
 
 
 def pack_command(k: int, voltages) -> bytes:
+    """Encode a command packet.
+
+    Args:
+        k: The period it answers.
+        voltages: V1..V4, V.
+
+    Returns:
+        The 40 bytes of the packet.
+
+    Raises:
+        ValueError: Not four voltages.
+    """
     v = [float(x) for x in voltages]
     if len(v) != 4:
         raise ValueError(f"voltages: expected 4 numbers (V1..V4), got {len(v)}")

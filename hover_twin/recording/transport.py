@@ -191,7 +191,26 @@ def _flush_quietly(rec: rr.RecordingStream, timeout_s: float) -> None:
 
 
 def record_run(config: RunConfig, *, plant=None, **sinks) -> SimResult:
-    """Simulate ``config`` and record it (``rrd=``, ``spawn=``, ``connect=`` as in :func:`open_recording`)."""
+    """Simulate ``config`` and record it to Rerun as it runs: the same run as :func:`~hover_twin.core.simulation.simulate`.
+
+    Args:
+        config: The run.
+        plant: The compiled model to run on (default: the one ``simulate`` would build).
+        **sinks: Where the recording goes, as :func:`open_recording` takes them: ``rrd`` (a path,
+            FIFO or device for an ``.rrd`` file, published complete once the run ends),
+            ``spawn=True`` (start a viewer and stream to it), ``connect`` (a gRPC proxy URL or a
+            port on 127.0.0.1 to stream to); and its tuning keywords (``recording_id``,
+            ``batch_s``, ``latency_s``, ``threaded``, ...).
+
+    Returns:
+        The run's result, as ``simulate`` returns it.
+
+    Raises:
+        RecordingError: A sink cannot be used (a bad URL or port, no server listening, a viewer
+            that does not start, standard output as the ``.rrd``), before the run starts.
+        hover_twin.files.OutputError: The ``.rrd`` path cannot be written.
+        hover_twin.files.WriteFailed: Writing the ``.rrd`` file failed (raised when it is closed).
+    """
     with open_recording(config, plant=plant, **sinks) as sink:
         result = simulate(config, plant=plant, on_chunk=sink, chunk_periods=sink.chunk_periods)
         sink.finish(result)
@@ -213,7 +232,18 @@ def launch_viewer(argv: list[str]) -> int:
 
 
 def view(path: Path | str) -> int:
-    """Open a recording in the Rerun viewer; returns the viewer's exit code."""
+    """Open a recording in the Rerun viewer (the one rerun-sdk installs) and wait for it to close.
+
+    Args:
+        path: An ``.rrd`` file.
+
+    Returns:
+        The viewer's exit code.
+
+    Raises:
+        RecordingError: No such file, a directory, not a Rerun recording, no viewer installed, or
+            no display to show it on.
+    """
     path = Path(path)
     if not path.exists():
         raise RecordingError(f"view: no such file: {path}")

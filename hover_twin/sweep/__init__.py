@@ -96,15 +96,44 @@ def run_sweep(
     A KeyboardInterrupt (SIGINT, or SIGTERM turned into one by the caller) stops it: the outcome
     says ``interrupted`` and ``PATH.part`` holds every finished run. Writes hold signals until the
     file is complete, so an interrupt never costs a finished row. A write that fails stops it too,
-    with ``output_error`` set and the last good ``PATH.part`` left for ``--resume``.
+    with ``output_error`` set and the last good ``PATH.part`` left for a resume.
 
-    ``out`` may be a FIFO, a character device or ``-`` (standard output): then the rows are CSV,
-    written as batches finish (each batch's rows sorted by run), with no ``.part`` and no resume.
+    Args:
+        request: The family of runs, or the base configuration of one (then ``settings`` and
+            ``family`` give the rest of the :class:`SweepRequest`).
+        settings: The ``[sweep]`` table (only with a base configuration; default: its defaults).
+        out: Where the rows go: a ``.parquet`` or ``.csv`` path, rewritten atomically to
+            ``PATH.part`` after every finished batch and renamed onto ``PATH`` at the end; or a
+            FIFO, a character device or ``-`` (standard output): CSV rows written as batches finish
+            (each batch's rows sorted by run), with no ``.part`` and no resume. None: rows only
+            in the outcome.
+        resume: Read ``PATH.part`` (or a finished ``PATH``), check that the same plan wrote it
+            (its ``plan_hash``) and run only the runs it lacks.
+        workers: Threads of the compiled core (0: one per core).
+        max_batch: Runs advanced together at most (also bounded by memory: ``BATCH_MEMORY_BYTES``).
+        progress: Show a progress bar on standard error.
+        scheduler: A Dask scheduler (``tcp://HOST:PORT``): the units run on its workers
+            (:mod:`.dask_runner`), each worker in its own threads (``workers`` is not used); the rows
+            are the same. A cluster lost mid-sweep ends the sweep like an interrupt, with the
+            outcome's ``lost`` set.
+        **family: With a base configuration: the other fields of :class:`SweepRequest` (``ics``,
+            ``angles``, ``scenarios``, ``controllers``, ``vary``).
 
-    ``scheduler`` (``tcp://HOST:PORT``): the units run on that Dask cluster (:mod:`.dask_runner`),
-    each worker in its own ``--nthreads`` (``workers`` is not used); the rows are the same. A
-    cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
-    written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
+    Returns:
+        The sweep's outcome (:class:`SweepOutcome`), whose ``rows`` are one dict per run, sorted
+        by run index, with the columns of :data:`COLUMN_NAMES` and one per varied key; besides,
+        ``planned`` and ``resumed`` run counts, whether it was ``interrupted``, ``wall_s``, and
+        ``lost``, ``output_error`` or ``note`` when they apply.
+
+    Raises:
+        TypeError: A :class:`SweepRequest` given with settings or family fields besides.
+        hover_twin.config.ConfigError: The family cannot be planned (an unknown ``ics`` mode or
+            scenario, a controller or varied value the configuration refuses).
+        OutputError: ``out`` cannot be written, takes no Parquet or no resume (a pipe or a
+            device), holds an interrupted sweep and ``resume`` is not set, or holds a different
+            sweep's rows.
+        hover_twin.sweep.dask_runner.ClusterRefused: The Dask cluster cannot run the units
+            (before any run; nothing written).
     """
     if isinstance(request, SweepRequest):
         if settings is not None or family:

@@ -20,9 +20,23 @@ from .settings import ICS_MODES, SPREAD_KEYS, SweepSettings
 
 @dataclass(frozen=True)
 class SweepRequest:
-    """A sweep's family of runs: the config, its ``[sweep]`` settings, the initial conditions
-    (``ics``: "diagonal" or "grid" over ``angles``, deg), the scenarios, the controllers (None: the
-    config's) and the ``--vary`` axes. :func:`plan` gives its runs, :func:`plan_hash` their hash."""
+    """A sweep's family of runs; :func:`plan` gives its runs, :func:`plan_hash` their hash.
+
+    Each initial condition runs ``settings.samples`` plants, each with every combination of the
+    ``vary`` axes, each scenario and each controller.
+
+    Attributes:
+        base: The configuration every run starts from.
+        settings: The ``[sweep]`` settings (None: the defaults).
+        ics: The initial conditions over ``angles``: ``"diagonal"`` (roll = pitch = yaw = a for each
+            angle a) or ``"grid"`` (every (roll, pitch, yaw) of them).
+        angles: Initial angles, deg (default: the paper's 5..25 deg in 5 deg steps).
+        scenarios: Scenario presets run from each initial condition (default: the paper's pitch
+            and roll runs); ``"custom"`` runs the base config's custom scenario.
+        controllers: Controller names each run is run with (None: the base config's).
+        vary: :class:`~hover_twin.sweep.vary.Axis` values (``table.field`` and its values) whose
+            product each run is run over, each varied key a column of the rows.
+    """
 
     base: RunConfig
     settings: SweepSettings | None = None  # None: the defaults

@@ -16,7 +16,28 @@ ICS_MODES = ("diagonal", "grid")
 
 @dataclass(frozen=True)
 class SweepSettings:
-    """The ``[sweep]`` table."""
+    """The ``[sweep]`` table: how many plants each initial condition runs, and how they are drawn.
+
+    With ``samples = 1`` every initial condition runs the config's own plant and sensor seed. With
+    ``samples = N > 1`` each draws N plants, each factor uniform in [1 - s, 1 + s] for a spread s
+    (every spread key drawn, used or not, so a new spread leaves the other draws alone).
+
+    Attributes:
+        samples: Plants drawn per initial condition (>= 1).
+        seed: Root of the sampling streams (>= 0).
+        thrust_coef: Relative spread of b, in [0, 1).
+        drag_coef: Relative spread of d, in [0, 1).
+        voltage_const: Relative spread of Kv, in [0, 1).
+        arm_length: Relative spread of l, in [0, 1).
+        inertia: Relative spread of one factor on all three principal inertias, in [0, 1).
+        rotor_inertia: Relative spread of J_r, in [0, 1).
+        motor_time_constant: Relative spread of ``plant.motor_time_constant``, in [0, 1).
+        noise_seeds: Each drawn sample gets its own sensor seed.
+
+    Raises:
+        ParameterError: A count that is not a whole number in range, a spread outside [0, 1), or
+            ``noise_seeds`` not a boolean.
+    """
 
     samples: int = 1
     seed: int = 0
