@@ -1,7 +1,8 @@
-"""No function or class the package defines is unused.
+"""No function, class or method the package defines is unused.
 
-Every module-level function and class of ``hover_twin/`` must be referenced somewhere in the
-package, in ``scripts/`` or in the documentation, other than by its own definition:
+Every module-level function and class of ``hover_twin/``, and every method of its classes (dunder
+methods aside: Python calls them), must be referenced somewhere in the package, in ``scripts/`` or
+in the documentation, other than by its own definition:
 
 - in Python: a name or an attribute (``f(...)``, ``module.f``), an imported name, or a string
   that is nothing but a (dotted) name or an entry point (``__all__`` entries, the lazy-name tables
@@ -10,8 +11,9 @@ package, in ``scripts/`` or in the documentation, other than by its own definiti
 - in ``docs/*.md``: a name inside code (a ```` `span` ````, a fenced block or a ``:::`` directive).
 
 Names match by identifier, not by resolved object: a dead function that shares its name with a
-used one elsewhere passes. A name only the tests use counts as unused unless :data:`EXCEPTIONS`
-names it with its reason.
+used one elsewhere passes (a method is used by any ``.name``). A name only the tests use counts as
+unused unless :data:`EXCEPTIONS` names it, by its qualified name (so that it survives a move to
+another module), with its reason.
 """
 
 from __future__ import annotations
@@ -27,22 +29,41 @@ IDENT = re.compile(r"[A-Za-z_]\w*")
 NAME_STRING = re.compile(r"[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?")  # "simulate", "hover_twin.env.hover_env:HoverEnv"
 CODE = re.compile(r"^```.*?^```|`[^`\n]+`|^::: \S+", re.S | re.M)
 
-# (file, name): why a definition nothing but the tests uses stays. Keep this short: it is merged
+# qualified name: why a definition nothing but the tests uses stays. Keep this short: it is merged
 # with code that moves; a reason must hold wherever the name goes.
-EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("hover_twin/controllers/lqr.py", "closed_loop_poles"): "the LQR design's poles, which docs/controllers.md quotes and a test checks",
-    ("hover_twin/controllers/lqr.py", "riccati_solution"): "the Riccati solution P a test checks against the Riccati equation",
-    ("hover_twin/controllers/lqr.py", "twin_input_matrix"): "B in the twin's coordinates, a test's check of the LQR design against MuJoCo's model",
+EXCEPTIONS: dict[str, str] = {
+    # the LQR design's figures, which the documentation quotes and the tests check
+    "closed_loop_poles": "the closed loop's poles, quoted by docs/controllers.md",
+    "riccati_solution": "P, checked against the Riccati equation",
+    "twin_input_matrix": "B in the twin's coordinates, checked against MuJoCo's model",
+    # the public result types' own attributes (their classes are in hover_twin.__all__)
+    "SimResult.rotor_angle_rad": "a column of the result, as its other columns",
+    "SimResult.rotor_speed_rad_s": "a column of the result, as its other columns",
+    "FittedKeys.interval": "a fit's 95 % intervals, the interface both fit results share",
+    # called by a framework by name
+    "HoverVectorEnv.close_extras": "Gymnasium's VectorEnv.close calls it",
+    # in hover_twin/params.py, which the move of the parameter tables rewrites: for it to settle
+    "PlantParams.mass_matrix_inertia": "the inertia a test holds MuJoCo's mass matrix against",
+    "PlantParams.ideal_thrust_curve": "used by no code, only asserted by a test: to go with the move",
 }
 
 
+FUNCTIONS = (ast.FunctionDef, ast.AsyncFunctionDef)
+
+
 def definitions() -> list[tuple[str, str, int]]:
-    """(file, name, line) of every module-level function and class of the package."""
+    """(file, qualified name, line) of every module-level function and class of the package and
+    of every method of its classes but the dunder ones."""
     out = []
     for path in sorted(PACKAGE.rglob("*.py")):
+        file = path.relative_to(ROOT).as_posix()
         for node in ast.parse(path.read_text()).body:
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
-                out.append((path.relative_to(ROOT).as_posix(), node.name, node.lineno))
+            if isinstance(node, (*FUNCTIONS, ast.ClassDef)):
+                out.append((file, node.name, node.lineno))
+            if isinstance(node, ast.ClassDef):
+                for m in node.body:
+                    if isinstance(m, FUNCTIONS) and not (m.name.startswith("__") and m.name.endswith("__")):
+                        out.append((file, f"{node.name}.{m.name}", m.lineno))
     return out
 
 
@@ -94,17 +115,17 @@ def references() -> Counter:
 
 def test_no_function_or_class_of_the_package_is_unused():
     used = references()
-    unused = [f"{file}:{line}: {name}" for file, name, line in definitions() if not used[name] and (file, name) not in EXCEPTIONS]
+    unused = [f"{file}:{line}: {name}" for file, name, line in definitions() if not used[name.split(".")[-1]] and name not in EXCEPTIONS]
     assert not unused, "defined but used nowhere (the tests aside):\n" + "\n".join(unused)
 
 
 def test_every_exception_is_still_needed():
     """An exception whose definition went, or which the package came to use, is struck off."""
-    defined = {(file, name) for file, name, _ in definitions()}
+    defined = {name for _, name, _ in definitions()}
     used = references()
-    for key, why in EXCEPTIONS.items():
-        assert key in defined, f"{key}: no longer defined ({why}); strike it off EXCEPTIONS"
-        assert not used[key[1]], f"{key}: used now; strike it off EXCEPTIONS"
+    for name, why in EXCEPTIONS.items():
+        assert name in defined, f"{name}: no longer defined ({why}); strike it off EXCEPTIONS"
+        assert not used[name.split(".")[-1]], f"{name}: used now; strike it off EXCEPTIONS"
 
 
 def test_the_scan_sees_a_use(tmp_path):
