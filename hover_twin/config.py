@@ -213,7 +213,7 @@ def load_config(path: Path | None = None, overrides: dict[str, dict[str, Any]] |
 
 
 def to_toml(config: RunConfig, tables: Iterable[str] | None = None, *, later_at_default: bool = True) -> str:
-    """The effective configuration as TOML text: ``build_config(tomllib.loads(to_toml(c))) == c``.
+    """The effective configuration as TOML text, which :func:`build_config` reads back to the same configuration.
 
     Args:
         config: The configuration.

@@ -73,7 +73,9 @@ class SimResult:
         status: How the run ended.
         message: Why it ended, for any status but ``COMPLETED`` (else empty).
         wall_time_s: Wall-clock time of the run, s (a batch: its time per run).
-        events: (time_s, text) of what happened during the run (faults injected, saturation).
+        events: (time_s, text) of what happened during the run: injected faults and disturbances
+            as they begin, the first time a motor reached V_max, MuJoCo's warnings, the exit
+            status of a run that did not complete.
         first_period: Run index of the first row (> 0 for a chunk, or for a streamed run's last rows).
         summary: The :class:`~hover_twin.metrics.Metrics` over all rows of a streamed run (whose
             rows are not all here), else None.
