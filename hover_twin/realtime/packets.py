@@ -36,7 +36,14 @@ assert STATE_SIZE == 32 and COMMAND_SIZE == 40
 
 
 class State(NamedTuple):
-    """A decoded state packet."""
+    """A decoded state packet.
+
+    Attributes:
+        k: The control period (uint32).
+        time_s: Its time t_k, s.
+        counts: Encoder counts roll, pitch, yaw (``COUNTS_PER_REV`` per revolution, zero at level).
+        status: ``RUNNING``, ``COMPLETED``, ``FAULT`` or ``INTERRUPTED``.
+    """
 
     k: int
     time_s: float
@@ -50,19 +57,24 @@ class State(NamedTuple):
 
     @property
     def running(self) -> bool:
+        """Whether the run goes on (a command is expected)."""
         return self.status == RUNNING
 
     @property
     def status_name(self) -> str:
+        """The status as a word: running, completed, fault, interrupted."""
         return STATUS_NAMES.get(self.status, f"status {self.status}")
 
 
-def pack_state(k: int, time_s: float, counts, status: int = RUNNING) -> bytes:
-    return STATE.pack(STATE_MAGIC, k, time_s, int(counts[0]), int(counts[1]), int(counts[2]), status)
-
-
 def unpack_state(data: bytes | bytearray | memoryview) -> State | None:
-    """The state of a packet, or None if it is not one (size, magic)."""
+    """Decode a state packet.
+
+    Args:
+        data: A received packet.
+
+    Returns:
+        The state, or None if it is not one (its size or magic).
+    """
     if len(data) != STATE_SIZE:
         return None
     magic, k, t, roll, pitch, yaw, status = STATE.unpack(data)
@@ -72,20 +84,22 @@ def unpack_state(data: bytes | bytearray | memoryview) -> State | None:
 
 
 def pack_command(k: int, voltages) -> bytes:
+    """Encode a command packet.
+
+    Args:
+        k: The period it answers.
+        voltages: V1..V4, V.
+
+    Returns:
+        The 40 bytes of the packet.
+
+    Raises:
+        ValueError: Not four voltages.
+    """
     v = [float(x) for x in voltages]
     if len(v) != 4:
         raise ValueError(f"voltages: expected 4 numbers (V1..V4), got {len(v)}")
     return COMMAND.pack(COMMAND_MAGIC, k, *v)
-
-
-def unpack_command(data: bytes | bytearray | memoryview) -> tuple[int, tuple[float, float, float, float]] | None:
-    """(period, V1..V4) of a packet, or None if it is not a command (size, magic)."""
-    if len(data) != COMMAND_SIZE:
-        return None
-    magic, k, v1, v2, v3, v4 = COMMAND.unpack(data)
-    if magic != COMMAND_MAGIC:
-        return None
-    return k, (v1, v2, v3, v4)
 
 
 LISTENING = "hover-twin serve: listening on"  # serve's line on stderr once bound: LISTENING HOST:PORT (UDP), ...
