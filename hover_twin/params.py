@@ -1,8 +1,12 @@
-"""Parameters of the twin: plant truth, controller estimates, gains, actuator, sensor, rates, scenario.
+"""Parameters of the twin: the tables every run reads (plant truth, actuator, sensor, rates, scenario,
+controller, disturbance, faults) and :class:`RunConfig`, which adds each registered controller's own.
 
-Defaults are those of CONVENTIONS.md (paper Table 1 and Quanser's data). Every dataclass is frozen;
-make variations with ``dataclasses.replace``. Each one checks its own values on construction and
-raises :class:`ParameterError` naming the offending key, so that a bad value never reaches MuJoCo.
+A controller's tables (the paper's estimates and gains, the LQR's, the policy's) live with that
+controller (``hover_twin.controllers.*_params``); :class:`RunConfig` gets a field per table from the
+registry (:mod:`hover_twin.controllers`). Defaults are those of CONVENTIONS.md (paper Table 1 and
+Quanser's data). Every dataclass is frozen; make variations with ``dataclasses.replace``. Each one
+checks its own values on construction and raises :class:`~hover_twin.param_checks.ParameterError`
+naming the offending key, so that a bad value never reaches MuJoCo. Light: no numpy at import.
 """
 
 from __future__ import annotations
@@ -12,10 +16,10 @@ import math
 from dataclasses import dataclass, field
 
 from . import controllers
+from .inertia import frame_central_inertia
+from .param_checks import ParameterError, finite_nonneg, finite_positive, vector, vector3
 
-MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot (unless plant.com_offset says otherwise)
 MAX_COM_OFFSET_M = 0.05  # a centre of mass further off the pivot than this is no longer this rig
-ROTOR_MASS_KG = 0.05  # rotating mass per rotor; only its share of the inertia about the pivot matters
 # a thrust curve's linear share c: identify fits up to 200 V; at 1000 V the curve is linear within 2.4 % up to 24 V
 # (only b c matters beyond), and a c near the float range made the thrust inf (MuJoCo's BADCTRL)
 MAX_THRUST_LINEAR_V = 1000.0
@@ -32,15 +36,6 @@ PAPER_SCENARIOS = ("pitch", "roll")
 AXES = ("roll", "pitch", "yaw")
 # the pivot: one ball joint (the paper's rigid body) or the rig's gimbal, hinges yaw (world z), then pitch, then roll
 JOINTS = ("ball", "gimbal")
-FILTER_INITS = ("zero", "bumpless")
-
-
-class ParameterError(ValueError):
-    """A parameter has a value the twin cannot use; ``key`` names it as in the config file."""
-
-    def __init__(self, key: str, message: str):
-        super().__init__(f"{key}: {message}")
-        self.key = key
 
 
 def tilt_deg(roll_deg, pitch_deg):
@@ -49,37 +44,6 @@ def tilt_deg(roll_deg, pitch_deg):
 
     cos_tilt = np.clip(np.cos(np.radians(roll_deg)) * np.cos(np.radians(pitch_deg)), -1.0, 1.0)
     return np.degrees(np.arccos(cos_tilt))
-
-
-def _finite_positive(key: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        raise ParameterError(key, f"expected a number, got {value!r}")
-    if not math.isfinite(value) or value <= 0:
-        raise ParameterError(key, f"expected a finite number > 0, got {value!r}")
-
-
-def _finite_nonneg(key: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        raise ParameterError(key, f"expected a number, got {value!r}")
-    if not math.isfinite(value) or value < 0:
-        raise ParameterError(key, f"expected a finite number >= 0, got {value!r}")
-
-
-def _vector(key: str, value, n: int, *, positive: bool) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != n:
-        raise ParameterError(key, f"expected a list of {n} numbers, got {value!r}")
-    out = []
-    for i, v in enumerate(value):
-        if positive:
-            _finite_positive(f"{key}[{i}]", v)
-        elif not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise ParameterError(f"{key}[{i}]", f"expected a finite number, got {v!r}")
-        out.append(float(v))
-    return tuple(out)
-
-
-def _vector3(key: str, value, *, positive: bool) -> tuple[float, float, float]:
-    return _vector(key, value, 3, positive=positive)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -95,6 +59,27 @@ class PlantParams:
       drag torque alike, so tau_y = b l Kv^2 (g3 V3^2 - g1 V1^2) etc. 1: eq. (2).
     - ``motor_slew_V_s`` S, V/s: the effective voltage W_i (the rotor turns at Kv W_i) moves at most S
       per second, from rest at the run's start (an amplifier's current limit: Kt I_max / (J_r Kv)). 0: none.
+
+    Attributes:
+        inertia: J_x, J_y, J_z of frame and rotors about the pivot, kg m^2, body axes (triangle inequality).
+        thrust_coef, drag_coef, voltage_const, arm_length: b, d, Kv, l of eq. (2).
+        rotor_inertia: J_r, kg m^2 (0: no spinning rotors).
+        motor_time_constant: first-order lag of thrust and rotor speed, s (0: ideal).
+        tilt_limit_deg: the rig's stop on the angle between body z and world z (inf: none).
+        rotor_reaction: the motors' reaction torque -J_r dOmega/dt on the frame (not in eq. 2).
+        joint_damping, joint_friction: viscous (N m s/rad) and Coulomb (N m) friction per axis.
+        com_offset: the moving mass's centre from the pivot, m, body axes (within ``MAX_COM_OFFSET_M``).
+        thrust_deadzone_V, thrust_linear_V: V0 and c of the thrust curve F = b Kv^2 s (s + c), s = max(V - V0, 0).
+        joint_breakaway, stribeck_speed: F_b and v_s of the stiction above.
+        thrust_gain: g_1..g_4 above.
+        motor_slew_V_s: S above.
+        joint: ``"ball"`` (the paper's rigid body on a ball joint) or ``"gimbal"`` (the rig's three hinges).
+        gimbal_inertia: the gimbal's moving parts on the roll, pitch, yaw hinges, kg m^2 (``joint = "gimbal"`` only).
+
+    Raises:
+        ParameterError: on construction, naming the key (``plant.<field>``), also for an inertia the
+            rotors outweigh or a ``com_offset`` that leaves the frame no physical inertia
+            (:mod:`hover_twin.inertia`).
     """
 
     inertia: tuple[float, float, float] = (0.0552, 0.0552, 0.110)  # kg m^2 about body x, y, z at the pivot
@@ -130,41 +115,41 @@ class PlantParams:
     gimbal_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
-        object.__setattr__(self, "inertia", _vector3("plant.inertia", self.inertia, positive=True))
+        object.__setattr__(self, "inertia", vector3("plant.inertia", self.inertia, positive=True))
         for key in ("joint_damping", "joint_friction"):
-            value = _vector3(f"plant.{key}", getattr(self, key), positive=False)
+            value = vector3(f"plant.{key}", getattr(self, key), positive=False)
             if min(value) < 0:
                 raise ParameterError(f"plant.{key}", f"expected numbers >= 0, got {list(value)}")
             object.__setattr__(self, key, value)
-        object.__setattr__(self, "com_offset", _vector3("plant.com_offset", self.com_offset, positive=False))
+        object.__setattr__(self, "com_offset", vector3("plant.com_offset", self.com_offset, positive=False))
         if max(abs(c) for c in self.com_offset) > MAX_COM_OFFSET_M:
             raise ParameterError("plant.com_offset", f"expected offsets within +/-{MAX_COM_OFFSET_M} m of the pivot, got {list(self.com_offset)}")
-        _finite_nonneg("plant.thrust_deadzone_V", self.thrust_deadzone_V)
-        _finite_nonneg("plant.thrust_linear_V", self.thrust_linear_V)
+        finite_nonneg("plant.thrust_deadzone_V", self.thrust_deadzone_V)
+        finite_nonneg("plant.thrust_linear_V", self.thrust_linear_V)
         if self.thrust_linear_V > MAX_THRUST_LINEAR_V:
             raise ParameterError(
                 "plant.thrust_linear_V", f"expected at most {MAX_THRUST_LINEAR_V:g} V (linear enough: scale thrust_coef), got {self.thrust_linear_V!r}"
             )
-        breakaway = _vector3("plant.joint_breakaway", self.joint_breakaway, positive=False)
+        breakaway = vector3("plant.joint_breakaway", self.joint_breakaway, positive=False)
         if min(breakaway) < 0:
             raise ParameterError("plant.joint_breakaway", f"expected numbers >= 0 (the excess over joint_friction), got {list(breakaway)}")
         object.__setattr__(self, "joint_breakaway", breakaway)
-        _finite_positive("plant.stribeck_speed", self.stribeck_speed)
-        object.__setattr__(self, "thrust_gain", _vector("plant.thrust_gain", self.thrust_gain, 4, positive=True))
-        _finite_nonneg("plant.motor_slew_V_s", self.motor_slew_V_s)
+        finite_positive("plant.stribeck_speed", self.stribeck_speed)
+        object.__setattr__(self, "thrust_gain", vector("plant.thrust_gain", self.thrust_gain, 4, positive=True))
+        finite_nonneg("plant.motor_slew_V_s", self.motor_slew_V_s)
         jx, jy, jz = self.inertia
         if jx + jy < jz * (1 - 1e-9) or jx + jz < jy * (1 - 1e-9) or jy + jz < jx * (1 - 1e-9):
             raise ParameterError("plant.inertia", f"not physical: {self.inertia} violates the triangle inequality")
         for key in ("thrust_coef", "drag_coef", "voltage_const", "arm_length"):
-            _finite_positive(f"plant.{key}", getattr(self, key))
-        _finite_nonneg("plant.rotor_inertia", self.rotor_inertia)
-        _finite_nonneg("plant.motor_time_constant", self.motor_time_constant)
+            finite_positive(f"plant.{key}", getattr(self, key))
+        finite_nonneg("plant.rotor_inertia", self.rotor_inertia)
+        finite_nonneg("plant.motor_time_constant", self.motor_time_constant)
         t = self.tilt_limit_deg
         if not isinstance(t, (int, float)) or isinstance(t, bool) or math.isnan(t) or not (0 < t < 90 or t == math.inf):
             raise ParameterError("plant.tilt_limit_deg", f"expected a number in (0, 90) or inf, got {t!r}")
         if self.joint not in JOINTS:
             raise ParameterError("plant.joint", f"expected one of {', '.join(JOINTS)}, got {self.joint!r}")
-        gimbal_inertia = _vector3("plant.gimbal_inertia", self.gimbal_inertia, positive=False)
+        gimbal_inertia = vector3("plant.gimbal_inertia", self.gimbal_inertia, positive=False)
         if min(gimbal_inertia) < 0:
             raise ParameterError("plant.gimbal_inertia", f"expected numbers >= 0, got {list(gimbal_inertia)}")
         if any(gimbal_inertia) and self.joint != "gimbal":
@@ -172,8 +157,8 @@ class PlantParams:
         object.__setattr__(self, "gimbal_inertia", gimbal_inertia)
         if not isinstance(self.rotor_reaction, bool):
             raise ParameterError("plant.rotor_reaction", f"expected true or false, got {self.rotor_reaction!r}")
-        self.frame_inertia()  # raises if the rotors alone outweigh the given inertia
-        self.frame_central_inertia()  # raises if com_offset leaves the frame no physical inertia
+        # raises if the rotors alone outweigh the given inertia, or com_offset leaves the frame none about its centre
+        frame_central_inertia(self)
 
     @property
     def input_gain(self) -> tuple[float, float, float]:
@@ -199,100 +184,23 @@ class PlantParams:
     def tilt_limited(self) -> bool:
         return math.isfinite(self.tilt_limit_deg)
 
-    def rotor_body_inertia(self) -> tuple[float, float, float]:
-        """Principal inertia of one rotor about its own centre: a thin disc spinning about z."""
-        jr = self.rotor_inertia
-        return (jr / 2, jr / 2, jr)
-
-    def frame_inertia(self) -> tuple[float, float, float]:
-        """Inertia of the frame body alone, so that the frame with its four rotors has ``inertia``.
-
-        Two rotors on the x arm add m l^2 about y and z, two on the y arm about x and z, and each
-        adds its own J_r / 2 about x and y. About z each rotor's own J_r takes part in the yaw
-        motion only if its motor holds the speed relative to the frame (``rotor_reaction``): the
-        default servos hold the rotor's absolute spin, so the frame itself carries that 4 J_r.
-        """
-        m_l2 = ROTOR_MASS_KG * self.arm_length**2
-        jp, _, jr = self.rotor_body_inertia()
-        spin_share = 4 * jr if self.rotor_reaction else 0.0
-        share = (4 * jp + 2 * m_l2, 4 * jp + 2 * m_l2, 4 * m_l2 + spin_share)
-        frame = tuple(j - s for j, s in zip(self.inertia, share))
-        fx, fy, fz = frame
-        if min(frame) <= 0 or fx + fy < fz * (1 - 1e-9):
-            raise ParameterError(
-                "plant.inertia",
-                f"{self.inertia} is too small for four rotors of {ROTOR_MASS_KG} kg at "
-                f"l = {self.arm_length} m with J_r = {self.rotor_inertia}",
-            )
-        return frame  # type: ignore[return-value]
-
-    def frame_central_inertia(self):
-        """(centre of the frame body in B, m; its 3x3 inertia about that centre, kg m^2) for ``com_offset``.
-
-        The rotors sit symmetrically about the pivot, so the frame alone carries the whole moving
-        mass's first moment; its inertia about the pivot stays :meth:`frame_inertia`, so the
-        parallel-axis term comes off about its own centre."""
-        import numpy as np
-
-        frame_mass = MOVING_MASS_KG - 4 * ROTOR_MASS_KG
-        c = np.asarray(self.com_offset) * (MOVING_MASS_KG / frame_mass)
-        about_centre = np.diag(self.frame_inertia()) - frame_mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
-        lam = np.linalg.eigvalsh(about_centre)
-        if lam[0] <= 0 or lam[0] + lam[1] < lam[2] * (1 + 1e-9):  # MuJoCo refuses A + B < C
-            raise ParameterError(
-                "plant.com_offset",
-                f"{list(self.com_offset)} m leaves the frame no physical inertia about its centre "
-                "(a flat frame: its z offset is limited by J_x + J_y - J_z)",
-            )
-        return c, about_centre
-
-    def mass_matrix_inertia(self) -> tuple[float, float, float]:
-        """The pivot block of MuJoCo's mass matrix: ``inertia`` plus, with the default servos, the
-        rotors' 4 J_r about z that the servos keep out of the yaw motion (see frame_inertia)."""
-        extra = 0.0 if self.rotor_reaction or not self.has_rotors else 4 * self.rotor_inertia
-        return (self.inertia[0], self.inertia[1], self.inertia[2] + extra)
-
-
-@dataclass(frozen=True)
-class EstimateParams:
-    """The controller's constant best guesses of b, d, Kv, l (paper Table 1)."""
-
-    thrust_coef: float = 4.317e-5
-    drag_coef: float = 3.054e-6
-    voltage_const: float = 34.341
-    arm_length: float = 0.276
-
-    def __post_init__(self):
-        for key in ("thrust_coef", "drag_coef", "voltage_const", "arm_length"):
-            _finite_positive(f"estimates.{key}", getattr(self, key))
-
-    @property
-    def input_gain(self) -> tuple[float, float, float]:
-        """Diagonal of B_hat (eq. 31), N m / V^2."""
-        kv2 = self.voltage_const**2
-        return (self.thrust_coef * self.arm_length * kv2,) * 2 + (self.drag_coef * kv2,)
-
-
-@dataclass(frozen=True)
-class Gains:
-    alpha: tuple[float, float, float] = (2.7, 3.0, 3.0)
-    k: tuple[float, float, float] = (4.2, 0.7, 0.7)
-    filter_init: str = "zero"  # "zero" (the paper's) or "bumpless" (p(0) = 2(k+alpha) e_v(0))
-
-    def __post_init__(self):
-        object.__setattr__(self, "alpha", _vector3("gains.alpha", self.alpha, positive=True))
-        object.__setattr__(self, "k", _vector3("gains.k", self.k, positive=True))
-        if self.filter_init not in FILTER_INITS:
-            raise ParameterError("gains.filter_init", f"expected one of {FILTER_INITS}, got {self.filter_init!r}")
-
-
 @dataclass(frozen=True)
 class ActuatorParams:
+    """The motors' amplifier, config table ``[actuator]``.
+
+    Attributes:
+        bias_voltage: V_b of eq. (6), V, >= 0.
+        max_voltage: V_max, V, above ``bias_voltage`` (inf: no limit).
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
+
     bias_voltage: float = 2.0  # V_b, V
     max_voltage: float = 24.0  # V_max, V; inf = no limit
 
     def __post_init__(self):
-        _finite_nonneg("actuator.bias_voltage", self.bias_voltage)
+        finite_nonneg("actuator.bias_voltage", self.bias_voltage)
         v = self.max_voltage
         if not isinstance(v, (int, float)) or isinstance(v, bool) or math.isnan(v):
             raise ParameterError("actuator.max_voltage", f"expected a number or inf, got {v!r}")
@@ -302,6 +210,17 @@ class ActuatorParams:
 
 @dataclass(frozen=True)
 class SensorParams:
+    """The encoders and the measurement noise, config table ``[sensor]``.
+
+    Attributes:
+        counts_per_rev: encoder counts per revolution (0: no quantisation).
+        noise: relative quaternion noise sigma (0.10: the paper's "10 percent").
+        seed: the noise's seed, >= 0.
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
+
     counts_per_rev: int = 8192  # encoder counts per revolution; 0 = no quantisation
     noise: float = 0.10  # relative quaternion noise sigma (0.10 = the paper's "10 percent")
     seed: int = 0
@@ -310,19 +229,29 @@ class SensorParams:
         c = self.counts_per_rev
         if not isinstance(c, int) or isinstance(c, bool) or c < 0:
             raise ParameterError("sensor.counts_per_rev", f"expected a whole number >= 0, got {c!r}")
-        _finite_nonneg("sensor.noise", self.noise)
+        finite_nonneg("sensor.noise", self.noise)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ParameterError("sensor.seed", f"expected a whole number >= 0, got {self.seed!r}")
 
 
 @dataclass(frozen=True)
 class RateParams:
+    """Physics and control rate, config table ``[rates]``.
+
+    Attributes:
+        physics_hz: MuJoCo's step rate, Hz.
+        control_hz: the controller's rate, Hz; ``physics_hz / control_hz`` a whole number >= 1.
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
+
     physics_hz: float = 1000.0
     control_hz: float = 500.0
 
     def __post_init__(self):
-        _finite_positive("rates.physics_hz", self.physics_hz)
-        _finite_positive("rates.control_hz", self.control_hz)
+        finite_positive("rates.physics_hz", self.physics_hz)
+        finite_positive("rates.control_hz", self.control_hz)
         ratio = self.physics_hz / self.control_hz
         if ratio < 1 - 1e-12 or abs(ratio - round(ratio)) > 1e-9:
             raise ParameterError(
@@ -360,7 +289,21 @@ SCENARIO_PRESETS: dict[str, dict] = {
 
 @dataclass(frozen=True)
 class ScenarioParams:
-    """Reference trajectory and initial attitude. Presets fill track_axis and steps."""
+    """Reference trajectory and initial attitude, config table ``[scenario]``. Presets fill track_axis and steps.
+
+    Attributes:
+        name: one of :data:`SCENARIOS` (``"custom"`` for another ``track_axis`` or ``step_deg``).
+        initial_euler_deg: roll, pitch, yaw at t = 0, deg (pitch inside (-89, 89)).
+        duration: simulated time, s, a whole number of control periods.
+        amplitude_deg, frequency: A (deg) and w (rad/s) of the sine of eq. (46).
+        track_axis: the axis the sine drives: roll, pitch, yaw or none.
+        step_deg: constant offsets on roll, pitch, yaw from t = 0, deg.
+        square_amplitude_deg, square_period_s, square_phase_s: ``name = "square"``'s waves per axis.
+        reference: ``name = "file"``: a QUARC folder or a CSV of the reference.
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
 
     name: str = "pitch"
     initial_euler_deg: tuple[float, float, float] = (10.0, 10.0, 10.0)  # roll, pitch, yaw at t = 0
@@ -380,19 +323,19 @@ class ScenarioParams:
         if self.name not in SCENARIOS:
             raise ParameterError("scenario.name", f"expected one of {', '.join(SCENARIOS)}, got {self.name!r}")
         object.__setattr__(
-            self, "initial_euler_deg", _vector3("scenario.initial_euler_deg", self.initial_euler_deg, positive=False)
+            self, "initial_euler_deg", vector3("scenario.initial_euler_deg", self.initial_euler_deg, positive=False)
         )
-        object.__setattr__(self, "step_deg", _vector3("scenario.step_deg", self.step_deg, positive=False))
-        _finite_positive("scenario.duration", self.duration)
+        object.__setattr__(self, "step_deg", vector3("scenario.step_deg", self.step_deg, positive=False))
+        finite_positive("scenario.duration", self.duration)
         if self.duration > MAX_DURATION_S:
             raise ParameterError("scenario.duration", f"{self.duration:g} s is longer than the longest run, {MAX_DURATION_S:g} s")
-        _finite_nonneg("scenario.amplitude_deg", self.amplitude_deg)
-        _finite_nonneg("scenario.frequency", self.frequency)
+        finite_nonneg("scenario.amplitude_deg", self.amplitude_deg)
+        finite_nonneg("scenario.frequency", self.frequency)
         if self.track_axis not in AXES + ("none",):
             raise ParameterError("scenario.track_axis", f"expected roll, pitch, yaw or none, got {self.track_axis!r}")
-        object.__setattr__(self, "square_amplitude_deg", _vector3("scenario.square_amplitude_deg", self.square_amplitude_deg, positive=False))
-        object.__setattr__(self, "square_period_s", _vector3("scenario.square_period_s", self.square_period_s, positive=True))
-        object.__setattr__(self, "square_phase_s", _vector3("scenario.square_phase_s", self.square_phase_s, positive=False))
+        object.__setattr__(self, "square_amplitude_deg", vector3("scenario.square_amplitude_deg", self.square_amplitude_deg, positive=False))
+        object.__setattr__(self, "square_period_s", vector3("scenario.square_period_s", self.square_period_s, positive=True))
+        object.__setattr__(self, "square_phase_s", vector3("scenario.square_phase_s", self.square_phase_s, positive=False))
         if not isinstance(self.reference, str):
             raise ParameterError("scenario.reference", f"expected a path, got {self.reference!r}")
         if (self.name == "file") != bool(self.reference):
@@ -421,67 +364,18 @@ class ScenarioParams:
 
 
 @dataclass(frozen=True)
-class LqrParams:
-    """Quanser's model constants, weights and rate filter (setup_lab_hover.m defaults)."""
-
-    kf: float = 0.1188  # thrust per motor voltage, N/V
-    kt: float = 0.0036  # reaction torque per motor voltage, N m/V
-    arm_length: float = 7.75 * 0.0254  # L, pivot to motor, m
-    jm: float = 1.91e-6  # motor rotor inertia, kg m^2
-    mass: float = 2.85  # moving mass, kg (four equal shares at the motors)
-    # yaw, pitch, roll, rates; >= 0 (Q positive semi-definite; the LQR design checks (A, Q^1/2) detectable)
-    q_diag: tuple[float, ...] = (150.0, 100.0, 100.0, 0.0, 20.0, 20.0)
-    r_diag: tuple[float, ...] = (0.01, 0.01, 0.01, 0.01)  # front, back, left, right; > 0
-    bias_voltage: float = 2.0  # V_bias, V (Quanser's lab script)
-    filter_cutoff_hz: float = 20.0
-    filter_damping: float = 0.6
-    command_rate_limit_deg_s: float = 60.0  # the reference angles move at most this fast (inf: no limit)
-
-    def __post_init__(self):
-        for key in ("kf", "kt", "arm_length", "mass", "filter_cutoff_hz", "filter_damping"):
-            _finite_positive(f"lqr.{key}", getattr(self, key))
-        limit = self.command_rate_limit_deg_s
-        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or math.isnan(limit) or limit <= 0:
-            raise ParameterError("lqr.command_rate_limit_deg_s", f"expected a number > 0 (inf: no limit), got {limit!r}")
-        for key in ("jm", "bias_voltage"):
-            _finite_nonneg(f"lqr.{key}", getattr(self, key))
-        # tuples of floats also keep the dataclass hashable for the gain cache
-        q_diag = _vector("lqr.q_diag", self.q_diag, 6, positive=False)
-        for i, v in enumerate(q_diag):
-            if v < 0:
-                raise ParameterError(f"lqr.q_diag[{i}]", f"expected a finite number >= 0, got {v!r}")
-        object.__setattr__(self, "q_diag", tuple(v + 0.0 for v in q_diag))  # -0.0 as 0.0
-        object.__setattr__(self, "r_diag", _vector("lqr.r_diag", self.r_diag, 4, positive=True))
-
-    @property
-    def jeq(self) -> float:
-        """Inertia of one motor's share about the pivot, kg m^2."""
-        return self.jm + self.mass / 4 * self.arm_length**2
-
-    @property
-    def inertia(self) -> tuple[float, float, float]:
-        """(J_yaw, J_pitch, J_roll), kg m^2."""
-        return (4 * self.jeq, 2 * self.jeq, 2 * self.jeq)
-
-
-@dataclass(frozen=True)
-class PolicyParams:
-    """A learned policy's file (``hover_twin.controllers.mlp``; ``scripts/train_policy.py`` writes one)."""
-
-    weights: str = ""  # path of the .npz; a relative path is taken from the working directory, as scenario.reference
-
-    def __post_init__(self):
-        if not isinstance(self.weights, str):
-            raise ParameterError("policy.weights", f"expected a path, got {self.weights!r}")
-        if self.weights:
-            from .controllers.mlp import read_policy
-
-            read_policy(self.weights)  # a missing or malformed file is refused with the config, before any run
-
-
-@dataclass(frozen=True)
 class DisturbanceParams:
-    """External torques on the frame in body axes (they turn with the frame), applied every physics step."""
+    """External torques on the frame in body axes (they turn with the frame), applied every physics step,
+    config table ``[disturbance]``.
+
+    Attributes:
+        torque_body: a constant torque, N m, for ``torque_start <= t < torque_end`` (s).
+        sinusoid_amplitude, sinusoid_frequency, sinusoid_phase: a sin(w t + phase) per axis (N m, rad/s, rad).
+        gust_std, gust_time_constant: an Ornstein-Uhlenbeck torque's stationary std per axis (N m) and correlation time (s).
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
 
     torque_body: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N m, constant, for torque_start <= t < torque_end
     torque_start: float = 0.0  # s
@@ -494,18 +388,18 @@ class DisturbanceParams:
 
     def __post_init__(self):
         for key in ("torque_body", "sinusoid_amplitude"):
-            object.__setattr__(self, key, _vector3(f"disturbance.{key}", getattr(self, key), positive=False))
-        object.__setattr__(self, "gust_std", _vector("disturbance.gust_std", self.gust_std, 3, positive=False))
+            object.__setattr__(self, key, vector3(f"disturbance.{key}", getattr(self, key), positive=False))
+        object.__setattr__(self, "gust_std", vector("disturbance.gust_std", self.gust_std, 3, positive=False))
         if min(self.gust_std) < 0:
             raise ParameterError("disturbance.gust_std", f"expected standard deviations >= 0, got {self.gust_std!r}")
-        _finite_nonneg("disturbance.torque_start", self.torque_start)
+        finite_nonneg("disturbance.torque_start", self.torque_start)
         end = self.torque_end
         if not isinstance(end, (int, float)) or isinstance(end, bool) or math.isnan(end) or end < self.torque_start:
             raise ParameterError("disturbance.torque_end", f"expected a number >= torque_start ({self.torque_start:g}) or inf, got {end!r}")
-        _finite_nonneg("disturbance.sinusoid_frequency", self.sinusoid_frequency)
+        finite_nonneg("disturbance.sinusoid_frequency", self.sinusoid_frequency)
         if not isinstance(self.sinusoid_phase, (int, float)) or isinstance(self.sinusoid_phase, bool) or not math.isfinite(self.sinusoid_phase):
             raise ParameterError("disturbance.sinusoid_phase", f"expected a finite number, got {self.sinusoid_phase!r}")
-        _finite_positive("disturbance.gust_time_constant", self.gust_time_constant)
+        finite_positive("disturbance.gust_time_constant", self.gust_time_constant)
 
     @property
     def active(self) -> bool:
@@ -518,7 +412,17 @@ class DisturbanceParams:
 
 @dataclass(frozen=True)
 class FaultParams:
-    """Injected faults: a weak motor, measurement latency, encoder dropouts."""
+    """Injected faults: a weak motor, measurement latency, encoder dropouts, config table ``[faults]``.
+
+    Attributes:
+        motor: 1..4, the weak motor (0: none); its thrust and drag torque times ``motor_efficiency`` (0..1)
+            from ``motor_fault_time`` (s).
+        sensor_delay_periods: the controller gets the measurement of that many control periods ago.
+        encoder_dropout_probability: per sample after the first, in [0, 1): the reading repeats the previous one.
+
+    Raises:
+        ParameterError: on construction, naming the key.
+    """
 
     motor: int = 0  # 1..4: that motor's thrust and drag torque scaled by motor_efficiency; 0 = none
     motor_efficiency: float = 1.0  # 0..1
@@ -532,7 +436,7 @@ class FaultParams:
         e = self.motor_efficiency
         if not isinstance(e, (int, float)) or isinstance(e, bool) or not 0.0 <= e <= 1.0:
             raise ParameterError("faults.motor_efficiency", f"expected a number in [0, 1], got {e!r}")
-        _finite_nonneg("faults.motor_fault_time", self.motor_fault_time)
+        finite_nonneg("faults.motor_fault_time", self.motor_fault_time)
         d = self.sensor_delay_periods
         if not isinstance(d, int) or isinstance(d, bool) or not 0 <= d <= MAX_SENSOR_DELAY_PERIODS:
             raise ParameterError("faults.sensor_delay_periods", f"expected a whole number in [0, {MAX_SENSOR_DELAY_PERIODS}], got {d!r}")
@@ -549,7 +453,14 @@ MAX_SENSOR_DELAY_PERIODS = 10_000
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Which controller runs: a name of :data:`hover_twin.controllers.REGISTRY` (its parameters in its own tables)."""
+    """Which controller runs, config table ``[controller]`` (its parameters are in its own tables).
+
+    Attributes:
+        name: a name of :data:`hover_twin.controllers.REGISTRY`.
+
+    Raises:
+        ParameterError: on construction, ``controller.name``, for a name not registered.
+    """
 
     name: str = controllers.DEFAULT
 
@@ -558,22 +469,55 @@ class ControllerParams:
             raise ParameterError("controller.name", f"expected one of {', '.join(controllers.NAMES)}, got {self.name!r}")
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    """Everything one closed-loop run needs."""
+# the tables every run reads, whichever controller runs, in the order a config's TOML text writes them
+SHARED_TABLES: dict[str, type] = {
+    "plant": PlantParams,
+    "actuator": ActuatorParams,
+    "sensor": SensorParams,
+    "rates": RateParams,
+    "scenario": ScenarioParams,
+    "controller": ControllerParams,
+    "disturbance": DisturbanceParams,
+    "faults": FaultParams,
+}
+# ... and with every registered controller's own tables (hover_twin.controllers): the fields of a RunConfig
+TABLE_TYPES: dict[str, type] = controllers.config_tables(SHARED_TABLES)
 
-    plant: PlantParams = field(default_factory=PlantParams)
-    estimates: EstimateParams = field(default_factory=EstimateParams)
-    gains: Gains = field(default_factory=Gains)
-    actuator: ActuatorParams = field(default_factory=ActuatorParams)
-    sensor: SensorParams = field(default_factory=SensorParams)
-    rates: RateParams = field(default_factory=RateParams)
-    scenario: ScenarioParams = field(default_factory=ScenarioParams)
-    controller: ControllerParams = field(default_factory=ControllerParams)
-    lqr: LqrParams = field(default_factory=LqrParams)
-    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
-    faults: FaultParams = field(default_factory=FaultParams)
-    policy: PolicyParams = field(default_factory=PolicyParams)
+
+def _with_tables(cls: type) -> type:
+    """``cls`` as a frozen dataclass with a field per table of :data:`TABLE_TYPES`, each at its default."""
+    cls.__annotations__ = dict(TABLE_TYPES)
+    for name, table in TABLE_TYPES.items():
+        setattr(cls, name, field(default_factory=table))
+    return dataclass(frozen=True)(cls)
+
+
+@_with_tables
+class RunConfig:
+    """Everything one closed-loop run needs: one frozen dataclass per table of the config file.
+
+    Its fields are :data:`TABLE_TYPES`, each defaulting to its dataclass's defaults: the shared
+    tables (:data:`SHARED_TABLES`) and each registered controller's own (``hover_twin.controllers``;
+    the paper's ``estimates`` and ``gains``, the LQR's ``lqr``, the policy's ``policy``).
+
+    Attributes:
+        plant: :class:`PlantParams`, the simulated rig's true parameters.
+        actuator: :class:`ActuatorParams`, bias and saturation voltage.
+        sensor: :class:`SensorParams`, encoders and measurement noise.
+        rates: :class:`RateParams`, physics and control rate.
+        scenario: :class:`ScenarioParams`, the reference and the initial attitude.
+        controller: :class:`ControllerParams`, which controller runs.
+        disturbance: :class:`DisturbanceParams`, external torques.
+        faults: :class:`FaultParams`, injected faults.
+        estimates: ``hover_twin.controllers.paper_params.EstimateParams``, the paper's B_hat.
+        gains: ``hover_twin.controllers.paper_params.Gains``, the paper's alpha and k.
+        lqr: ``hover_twin.controllers.lqr_params.LqrParams``, Quanser's LQR.
+        policy: ``hover_twin.controllers.policy_params.PolicyParams``, a learned policy's file.
+
+    Raises:
+        ParameterError: on construction, if the tables do not fit together (a start beyond the tilt
+            limit, a duration that is not a whole number of control periods, ...), naming the key.
+    """
 
     def __post_init__(self):
         if self.plant.joint == "gimbal" and self.disturbance.active:
@@ -601,11 +545,6 @@ class RunConfig:
                 "scenario.duration",
                 f"{self.scenario.duration:g} s is not a whole number of control periods of {self.rates.control_dt:g} s",
             )
-
-    @property
-    def input_gain_mismatch(self) -> tuple[float, float, float]:
-        """Diagonal of Lambda = B B_hat^-1 (eq. 33)."""
-        return tuple(b / bh for b, bh in zip(self.plant.input_gain, self.estimates.input_gain))  # type: ignore[return-value]
 
     @property
     def n_periods(self) -> int:

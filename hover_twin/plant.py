@@ -16,7 +16,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .params import MOVING_MASS_KG, ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
+from .inertia import MOVING_MASS_KG, ROTOR_MASS_KG, frame_central_inertia, frame_inertia, rotor_body_inertia
+from .params import SPIN_SERVO_STEPS, PlantParams, RateParams
 
 # installed: hover_twin/models (mapped from the repository's models/); from a checkout: ../models
 _PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
@@ -117,7 +118,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
         for name, axis in GIMBAL_HINGES:
             frame.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(axis))
     frame.mass = MOVING_MASS_KG - 4 * ROTOR_MASS_KG
-    frame.inertia = list(params.frame_inertia())
+    frame.inertia = list(frame_inertia(params))
     frame.ipos = [0.0, 0.0, 0.0]
     frame.explicitinertial = True
     if any(params.com_offset):
@@ -134,7 +135,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
         rotor = need("body", f"rotor{i}")
         rotor.pos = pos
         rotor.mass = ROTOR_MASS_KG
-        rotor.inertia = list(params.rotor_body_inertia())
+        rotor.inertia = list(rotor_body_inertia(params))
         rotor.explicitinertial = True
         need("geom", f"housing{i}").pos = [ux * l, uy * l, 0.02]
 
@@ -175,7 +176,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
 
 def frame_inertial(params: PlantParams) -> tuple[list[float], list[float], list[float]]:
     """The frame body's centre, principal inertia there and its axes (iquat, wxyz) for ``com_offset``."""
-    c, about_centre = params.frame_central_inertia()
+    c, about_centre = frame_central_inertia(params)
     lam, axes = np.linalg.eigh(about_centre)
     if np.linalg.det(axes) < 0:
         axes[:, 0] = -axes[:, 0]
@@ -263,7 +264,7 @@ def composite_inertia(plant: Plant, data: mujoco.MjData | None = None) -> np.nda
     """3x3 pivot block of MuJoCo's mass matrix (frame plus rotors, about the pivot, in B; of the
     gimbal: in hinge coordinates, which depend on the attitude).
 
-    Equals ``params.mass_matrix_inertia()``; the inertia the yaw motion sees is ``params.inertia``.
+    Equals ``inertia.mass_matrix_inertia(params)``; the inertia the yaw motion sees is ``params.inertia``.
     """
     model = plant.model
     d = data if data is not None else mujoco.MjData(model)

@@ -42,7 +42,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from hover_twin.params import ControllerParams, PolicyParams, RunConfig  # noqa: E402
+from hover_twin.controllers.policy_params import PolicyParams  # noqa: E402
+from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
 from hover_twin.plant import cached_plant  # noqa: E402
 from hover_twin.core.simulation import simulate  # noqa: E402
 from bare_rate import bare_rate, parallel_bare_rate  # noqa: E402

@@ -36,7 +36,8 @@ sys.path.insert(0, str(ROOT))
 
 from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.controllers.paper_gains import scale_sweep  # noqa: E402
-from hover_twin.params import ControllerParams, LqrParams, RunConfig  # noqa: E402
+from hover_twin.controllers.lqr_params import LqrParams  # noqa: E402
+from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
 from hover_twin.sweep import SweepRequest, SweepSettings, execute, plan  # noqa: E402
 from hover_twin.sweep.vary import Axis  # noqa: E402
 

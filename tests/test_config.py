@@ -4,6 +4,7 @@ import math
 import pytest
 
 from hover_twin.config import ConfigError, build_config, load_config, read_toml, to_toml
+from hover_twin.controllers.paper_params import input_gain_mismatch
 from hover_twin.params import RunConfig, ScenarioParams
 
 ISSUE_EXAMPLE = """
@@ -55,7 +56,7 @@ def test_derived_input_gains_match_conventions():
     c = RunConfig()
     assert c.plant.input_gain == pytest.approx((2.3403e-3, 2.3403e-3, 3.6016e-4), rel=1e-4)
     assert c.estimates.input_gain == pytest.approx((1.40513e-2, 1.40513e-2, 3.60160e-3), rel=1e-5)
-    assert c.input_gain_mismatch == pytest.approx((0.16655, 0.16655, 0.10000), rel=1e-4)
+    assert input_gain_mismatch(c) == pytest.approx((0.16655, 0.16655, 0.10000), rel=1e-4)
 
 
 def test_overrides_win_over_the_file(tmp_path):

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from hover_twin import quat
 from hover_twin.controllers.paper import PaperController, filter_matrices, zoh_filter
-from hover_twin.params import EstimateParams, Gains
+from hover_twin.controllers.paper_params import EstimateParams, Gains
 
 DT = 0.002
 

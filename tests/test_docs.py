@@ -267,7 +267,7 @@ def test_the_rig_template_is_a_valid_config(tmp_path):
 
 def test_the_lqr_gain_and_poles_quoted_are_the_designs():
     from hover_twin.controllers.lqr import closed_loop_poles, gain_matrix
-    from hover_twin.params import LqrParams
+    from hover_twin.controllers.lqr_params import LqrParams
 
     page = (DOCS / "controllers.md").read_text()
     rows = re.findall(r"^(front|back|left|right)\s+\[([^\]]*)\]$", page, re.M)

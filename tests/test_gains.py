@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from hover_twin import quat
 from hover_twin.config import build_config
 from hover_twin.controllers.paper_gains import analyse, delta_norm, format_analysis, format_scale_sweep, region_deg, scale_sweep, scaled
+from hover_twin.controllers.paper_params import input_gain_mismatch
 from hover_twin.params import RunConfig
 
 
@@ -58,7 +59,7 @@ def test_delta_norm_is_the_induced_infinity_norm(theta, axis):
 
 def test_scaled_plant_scales_lambda():
     c = scaled(RunConfig(), 2.5)
-    assert c.input_gain_mismatch == pytest.approx(tuple(2.5 * v for v in RunConfig().input_gain_mismatch), rel=1e-12)
+    assert input_gain_mismatch(c) == pytest.approx(tuple(2.5 * v for v in input_gain_mismatch(RunConfig())), rel=1e-12)
 
 
 def test_scale_sweep_brackets_the_converging_range():

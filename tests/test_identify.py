@@ -263,3 +263,23 @@ def test_expected_reading_matches_a_monte_carlo_mean_of_the_sensor():
     np.testing.assert_allclose(model, mc, rtol=0.1, atol=2e-4)  # rad; the bias itself is ~2e-3 rad on pitch
     assert abs(model[1]) > 1e-3
     np.testing.assert_array_equal(expected_reading(q[None], 0.0)[0], quat.to_euler_array(q[None])[0])
+
+
+def test_the_report_says_what_the_base_configs_controller_says_of_the_fitted_plant():
+    """identify's lines of a controller come from its module (controllers.fit_report): the paper's Lambda,
+    with a fitted b's relative interval on roll and pitch and d's on yaw, and condition (43); nothing of
+    the paper's when the base config names the LQR (the controller a rig's closed-loop fit assumes)."""
+    from hover_twin import controllers
+    from hover_twin.controllers.paper_params import input_gain_mismatch
+    from hover_twin.params import ControllerParams
+
+    base = RunConfig()
+    fitted = dataclasses.replace(base, plant=dataclasses.replace(base.plant, thrust_coef=base.plant.thrust_coef * 1.2))
+    lines, fields = controllers.fit_report(base, fitted, {"thrust_coef": 0.1, "drag_coef": 0.05})
+    lam = np.array(input_gain_mismatch(fitted))
+    assert lines[0].startswith("Lambda = B B_hat^-1  0.19986 [0.1799, 0.2198]") and "(43) holds for that epsilon" in lines[-1]
+    np.testing.assert_allclose(fields["lambda"]["low_95"], lam * [0.9, 0.9, 0.95], rtol=1e-15)
+    np.testing.assert_allclose(fields["lambda"]["high_95"], lam * [1.1, 1.1, 1.05], rtol=1e-15)
+    assert fields["lambda"]["base"] == list(input_gain_mismatch(base)) and list(fields["gain_condition_43"]["lam"]) == list(lam)
+    lqr = ControllerParams("lqr")
+    assert controllers.fit_report(dataclasses.replace(base, controller=lqr), dataclasses.replace(fitted, controller=lqr), {"thrust_coef": 0.1}) == ([], {})

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from hover_twin.inertia import mass_matrix_inertia
 from hover_twin.params import PlantParams, RateParams
 from hover_twin.plant import (
     DEFAULT_MODEL,
@@ -327,7 +328,7 @@ def test_gyroscopic_sign(kw):
 def test_composite_inertia_and_centre_of_mass_at_pivot(kw):
     plant = plant_of(**kw)
     model = plant.model
-    np.testing.assert_allclose(composite_inertia(plant), np.diag(plant.params.mass_matrix_inertia()), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(composite_inertia(plant), np.diag(mass_matrix_inertia(plant.params)), rtol=0, atol=1e-9)
     # independently, from the bodies: parallel-axis sum of every body below the frame
     data = plant.new_data()
     mujoco.mj_forward(model, data)
@@ -338,7 +339,7 @@ def test_composite_inertia_and_centre_of_mass_at_pivot(kw):
         inertia = np.diag(model.body_inertia[body])  # body_iquat is identity here (checked)
         np.testing.assert_allclose(np.abs(model.body_iquat[body]), [1, 0, 0, 0], atol=1e-12)
         total += inertia + model.body_mass[body] * (c @ c * np.eye(3) - np.outer(c, c))
-    np.testing.assert_allclose(total, np.diag(plant.params.mass_matrix_inertia()), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(total, np.diag(mass_matrix_inertia(plant.params)), rtol=0, atol=1e-9)
     assert model.body_subtreemass[plant.frame_body] == pytest.approx(2.85, rel=1e-12)
     # centre of mass at the pivot: no gravity torque at any attitude
     rng = np.random.default_rng(4)
@@ -610,7 +611,7 @@ def test_yaw_inertia_and_relative_rotor_speed(kw):
     """Constant yaw torque for 1 s (V = 10, 2, 10, 2 V): eq. (1) says omega_z = tau_z t / J_z.
 
     The default hub-site servos hold each rotor's absolute spin about z_B, so the rotors' own J_r
-    does not take part in yaw; the frame body carries that 4 J_r instead (params.frame_inertia),
+    does not take part in yaw; the frame body carries that 4 J_r instead (inertia.frame_inertia),
     which keeps the yaw inertia at J_z. Without that the yaw rate came out 1.092e-3 too fast
     (4 J_r / (J_z - 4 J_r)). With rotor_reaction the hinge servos hold the relative speed.
     """

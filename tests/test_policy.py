@@ -22,7 +22,8 @@ from hover_twin.controllers.mlp import N_FEATURES, read_policy, write_policy
 from hover_twin.controllers.policy import PolicyController
 from hover_twin.core.batch import run_batch
 from hover_twin.metrics import compute
-from hover_twin.params import ControllerParams, ParameterError, PolicyParams, RunConfig, ScenarioParams
+from hover_twin.controllers.policy_params import PolicyParams
+from hover_twin.params import ControllerParams, ParameterError, RunConfig, ScenarioParams
 from hover_twin.core.simulation import simulate
 from hover_twin.sweep import SweepSettings, run_sweep
 from hover_twin.sweep.vary import Axis

@@ -226,7 +226,9 @@ def test_metadata_is_static_and_complete(default_recording, default_result):
     assert r.static_value(recording.META_CONFIG, "TextDocument:text") == to_toml(RunConfig())
     assert "Lambda" in r.static_value(recording.META_PARAMETERS, "TextDocument:text")
     lam = r.static_field(recording.META_PARAMETERS, "Lambda_diag")
-    np.testing.assert_allclose(lam, RunConfig().input_gain_mismatch, rtol=1e-12)
+    from hover_twin.controllers.paper_params import input_gain_mismatch
+
+    np.testing.assert_allclose(lam, input_gain_mismatch(RunConfig()), rtol=1e-12)
     np.testing.assert_allclose(lam, (0.16655, 0.16655, 0.1), rtol=2e-4)
     assert r.static_field(recording.META_SUMMARY, "hover_twin_version") == __version__
     assert r.static_field(recording.META_SUMMARY, "status") == "completed"
@@ -613,7 +615,8 @@ def test_an_lqr_runs_recording_shows_the_lqrs_own_parameters_signals_and_bias(tm
     its measured angles, filtered rates and rate-limited reference, with its bias line; the paper's its
     alpha, k, B_hat, Lambda and p, eta, e_f."""
     from hover_twin.controllers.lqr import SIGNAL_GROUPS, twin_gain_matrix
-    from hover_twin.params import ControllerParams, LqrParams
+    from hover_twin.controllers.lqr_params import LqrParams
+    from hover_twin.params import ControllerParams
     from hover_twin.result import COL_CONTROLLER
 
     lqr = LqrParams(bias_voltage=3.5)

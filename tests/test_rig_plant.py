@@ -22,6 +22,7 @@ from hover_twin.config import build_config
 from hover_twin.core import binding, loop
 from hover_twin.core.actuator import effective_voltage, effective_voltages
 from hover_twin.core.batch import group_key, run_batch
+from hover_twin.inertia import mass_matrix_inertia
 from hover_twin.params import IDEAL_OVERRIDES, ParameterError, PlantParams, RateParams, RunConfig, ScenarioParams
 from hover_twin.plant import build_plant
 from hover_twin.core.simulation import simulate
@@ -196,7 +197,7 @@ def test_inertia_about_the_pivot_stays_inertia_with_an_offset(rotors):
     mujoco.mj_forward(model, data)
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)
-    np.testing.assert_allclose(full[0:3, 0:3], np.diag(params.mass_matrix_inertia()), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(full[0:3, 0:3], np.diag(mass_matrix_inertia(params)), rtol=0, atol=1e-9)
     # the whole moving mass sits at the offset (rotors included)
     assert model.body_subtreemass[plant.frame_body] == pytest.approx(MASS_KG, rel=1e-12)
     com_b = data.xmat[plant.frame_body].reshape(3, 3).T @ (data.subtree_com[plant.frame_body] - data.xpos[plant.frame_body])

@@ -128,6 +128,9 @@ LAZY_BY_DESIGN = {
     "signals.py": "installed before the heavy imports",
     "params.py": "the schema stays light (no numpy) for the command line and the public API",
     "config.py": "as params.py",
+    "inertia.py": "as params.py: PlantParams checks its inertia with it",
+    "controllers/paper_params.py": "a controller's tables stay light (no numpy, no numba): reading a config imports them",
+    "controllers/policy_params.py": "as paper_params.py",
 }
 LAZY_CYCLES = {
     ("controllers/base.py", "hover_twin.controllers.dispatch"): "dispatch imports every controller module, each of which imports base",
@@ -168,7 +171,7 @@ def test_a_function_level_import_is_of_what_a_plain_run_never_loads():
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE).as_posix()
-        if rel.split("/")[0] in LAZY_BY_DESIGN:
+        if rel.split("/")[0] in LAZY_BY_DESIGN or rel in LAZY_BY_DESIGN:
             continue
         for line, module in _function_level_imports(path):
             if module in loaded and (rel, module) not in LAZY_CYCLES and module not in LAZY_PLATFORM:

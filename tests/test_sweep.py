@@ -120,10 +120,19 @@ def test_one_sample_is_the_config_itself():
 
 
 def test_sampled_lambda_follows_the_plant():
-    specs = plan(SweepRequest(short(), SweepSettings(samples=2, thrust_coef=0.3, drag_coef=0.3), angles=(5,), scenarios=("pitch",)))
+    """The paper's own columns, Lambda = B B_hat^-1, in its rows; NaN in the LQR's (which has no B_hat)."""
+    from hover_twin.controllers.paper_params import input_gain_mismatch
+
+    request = SweepRequest(short(), SweepSettings(samples=2, thrust_coef=0.3, drag_coef=0.3), angles=(5,), scenarios=("pitch",), controllers=("paper", "lqr"))
+    specs = plan(request)
     rows = execute(specs, workers=1)
+    assert {s.config.controller.name for s in specs} == {"paper", "lqr"}
     for s, r in zip(specs, sorted(rows, key=lambda r: r["run"])):
-        assert (r["lambda_1"], r["lambda_2"], r["lambda_3"]) == pytest.approx(s.config.input_gain_mismatch, rel=1e-15)
+        lam = (r["lambda_1"], r["lambda_2"], r["lambda_3"])
+        if s.config.controller.name == "paper":
+            assert lam == pytest.approx(input_gain_mismatch(s.config), rel=1e-15)
+        else:
+            assert all(math.isnan(v) for v in lam), lam
         assert r["b"] == s.config.plant.thrust_coef
 
 
@@ -226,7 +235,8 @@ def test_the_plan_hash_of_an_unchanged_plan_is_pinned():
 def test_the_plan_hash_takes_the_tables_of_the_plans_own_controllers_only():
     """A plan's hash covers every shared table and its own controllers' tables: another controller's
     table (or one added to the registry) leaves it as it was; its own controller's table changes it."""
-    from hover_twin.params import Gains, LqrParams
+    from hover_twin.controllers.lqr_params import LqrParams
+    from hover_twin.controllers.paper_params import Gains
 
     base = RunConfig()
     paper = plan_hash(SweepRequest(base, SweepSettings(), controllers=("paper",)))

@@ -13,12 +13,22 @@ Its module provides
   its parameters, and the voltage a motor holds at zero command, drawn with the voltages; for a
   virtual-input controller that is eq. (6)'s ``actuator.bias_voltage``, which the core applies).
 
-Its entry names the config tables it reads (fields of :class:`~hover_twin.params.RunConfig`, each a
-dataclass of :mod:`hover_twin.params`: the schema of the config file). Everything else (the
-``[controller] name`` check, ``--controller`` choices and help, the compiled dispatch, the tables a
-closed-loop fit records, the recording) is derived from here. This module stays light (standard
-library only): :mod:`hover_twin.params` validates names against it, and a module is imported only
-when its controller is used.
+A controller with parameters has a second, light module (standard library only, no numba; the
+entry's ``params``), so that reading a config stays fast. It provides
+
+- ``TABLES``: config table name -> frozen dataclass, in the order a config's TOML text writes them.
+  Each becomes a field of :class:`~hover_twin.params.RunConfig` (``config.<table>``) and a table of
+  the config file; the compiled module imports its dataclasses from here;
+- optionally ``SWEEP_COLUMNS``: (name, value of a run's config) pairs, the sweep's float64 columns
+  of this controller's runs (NaN in another controller's rows);
+- optionally ``fit_report(base, fitted, relative_95)``: (lines, JSON fields) that identify's report
+  says of this controller with the identified plant.
+
+Everything else (the ``[controller] name`` check, ``--controller`` choices and help, the config's
+tables, the compiled dispatch, the tables a closed-loop fit records, the recording, the sweep's
+columns, identify's report) is derived from here. This module stays light (standard library only,
+and the light ``params`` modules): :mod:`hover_twin.params` builds ``RunConfig`` from it, and a
+controller's compiled module is imported only when its controller is used.
 """
 
 from __future__ import annotations
@@ -26,7 +36,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 if TYPE_CHECKING:
     from ..params import RunConfig
@@ -35,23 +45,92 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class ControllerEntry:
-    name: str  # [controller] name and --controller
-    module: str  # its module in this package
-    tables: tuple[str, ...]  # the RunConfig tables it reads
-    summary: str  # what it is, for --help
-    runs_on_rig: bool = False  # the controller a rig's QUARC log is taken to have run (compare, identify)
+    """One registered controller.
+
+    Attributes:
+        name: its ``[controller] name`` and ``--controller`` choice.
+        module: its compiled module in this package.
+        summary: what it is, for ``--help``.
+        params: its light module of parameter tables in this package (``TABLES``, ...); ``""``: it has none.
+        tables_after: the shared table its tables follow in a config's TOML text (and so in a
+            sweep's plan hash); ``""``: after every table before it. Only the first controllers
+            need one, to keep the text (and every plan hash) as it was written before the registry.
+        runs_on_rig: the controller a rig's QUARC log is taken to have run (compare, identify).
+    """
+
+    name: str
+    module: str
+    summary: str
+    params: str = ""
+    tables_after: str = ""
+    runs_on_rig: bool = False
+
+    @property
+    def params_module(self) -> ModuleType | None:
+        """Its light module of parameter tables (imported on first use), or None."""
+        return importlib.import_module(f"{__name__}.{self.params}") if self.params else None
+
+    @property
+    def table_types(self) -> dict[str, type]:
+        """Its config tables: name -> dataclass, in TOML order (empty: it has none)."""
+        m = self.params_module
+        return dict(m.TABLES) if m is not None else {}
+
+    @property
+    def tables(self) -> tuple[str, ...]:
+        """The names of the RunConfig tables it reads (its own)."""
+        return tuple(self.table_types)
 
 
 REGISTRY: tuple[ControllerEntry, ...] = (
-    ControllerEntry("paper", "paper", ("gains", "estimates"), "the paper's quaternion output feedback"),
-    ControllerEntry("lqr", "lqr", ("lqr",), "Quanser's LQR", runs_on_rig=True),
-    ControllerEntry("policy", "policy", ("policy",), "a learned MLP policy ([policy] weights = FILE.npz)"),
+    ControllerEntry("paper", "paper", "the paper's quaternion output feedback", params="paper_params", tables_after="plant"),
+    ControllerEntry("lqr", "lqr", "Quanser's LQR", params="lqr_params", tables_after="controller", runs_on_rig=True),
+    ControllerEntry("policy", "policy", "a learned MLP policy ([policy] weights = FILE.npz)", params="policy_params"),
 )
 
 NAMES: tuple[str, ...] = tuple(e.name for e in REGISTRY)
 DEFAULT: str = NAMES[0]
 RIG_DEFAULT: str = next(e.name for e in REGISTRY if e.runs_on_rig)
 CONTROLLER_TABLES: tuple[str, ...] = tuple(t for e in REGISTRY for t in e.tables)  # every controller's config tables
+
+
+def config_tables(shared: dict[str, type]) -> dict[str, type]:
+    """Every table of a run's config, name -> dataclass: the ``shared`` ones (in their order) with each
+    controller's own placed after its ``tables_after`` (else at the end), in registry order."""
+    names = [t for e in REGISTRY for t in e.tables]
+    if len(set(names)) != len(names) or set(names) & set(shared):
+        raise ValueError(f"a config table belongs to one controller, and is not shared: {names}")
+    for e in REGISTRY:
+        if e.tables_after and e.tables_after not in shared:
+            raise ValueError(f"controller {e.name}: tables_after {e.tables_after!r} is not a shared table ({', '.join(shared)})")
+    out: dict[str, type] = {}
+    for table, cls in shared.items():
+        out[table] = cls
+        for e in REGISTRY:
+            if e.tables_after == table:
+                out.update(e.table_types)
+    for e in REGISTRY:
+        if not e.tables_after:
+            out.update(e.table_types)
+    return out
+
+
+def sweep_columns() -> tuple[tuple[str, str, Callable[[RunConfig], float]], ...]:
+    """The sweep's controller columns: every registered controller's ``SWEEP_COLUMNS``, in registry
+    order, as (name, owning controller, value of a config)."""
+    out = []
+    for e in REGISTRY:
+        for name, value in getattr(e.params_module, "SWEEP_COLUMNS", ()):
+            out.append((name, e.name, value))
+    return tuple(out)
+
+
+def fit_report(base: RunConfig, fitted: RunConfig, relative_95: dict[str, float]) -> tuple[list[str], dict]:
+    """(lines, JSON fields) identify's report says of ``base``'s controller with the identified plant
+    (``fitted``: base with the fitted plant; ``relative_95``: each fitted key's 95 % half width over
+    its estimate); ([], {}) for a controller that says nothing."""
+    report = getattr(entry(base.controller.name).params_module, "fit_report", None)
+    return report(base, fitted, relative_95) if report is not None else ([], {})
 
 
 def entry(name: str) -> ControllerEntry:
@@ -102,6 +181,6 @@ def bias_voltage(config: RunConfig) -> float:
 
 
 __all__ = [
-    "ControllerEntry", "REGISTRY", "NAMES", "DEFAULT", "RIG_DEFAULT", "CONTROLLER_TABLES", "entry", "module", "modules", "choices_help",
-    "make_controller", "label", "signal_groups", "recorded_parameters", "bias_voltage",
+    "ControllerEntry", "REGISTRY", "NAMES", "DEFAULT", "RIG_DEFAULT", "CONTROLLER_TABLES", "config_tables", "sweep_columns", "fit_report",
+    "entry", "module", "modules", "choices_help", "make_controller", "label", "signal_groups", "recorded_parameters", "bias_voltage",
 ]  # fmt: skip

@@ -33,7 +33,8 @@ from scipy.linalg import schur
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
-from ..params import LqrParams, ParameterError
+from ..param_checks import ParameterError
+from .lqr_params import LqrParams
 from ..quat import to_euler
 from .base import OUTPUT_VOLTAGE, CompiledController, SignalGroup
 from . import discretize

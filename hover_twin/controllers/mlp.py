@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..params import ParameterError
+from ..param_checks import ParameterError
 
 FORMAT = "hover_twin.policy/1"
 N_FEATURES = 6  # e_v (3) and its filtered rate (3): see policy.py

@@ -14,7 +14,7 @@ from .. import _jit  # noqa: F401  (numba's cache folder, before any cached func
 from numba import njit
 
 from .. import quat
-from ..params import EstimateParams, Gains
+from .paper_params import EstimateParams, Gains, input_gain_mismatch
 from .base import OUTPUT_VIRTUAL, CompiledController, SignalGroup
 from .discretize import zoh
 
@@ -127,12 +127,12 @@ def recorded_parameters(config) -> tuple[list[str], dict]:
     lines = [
         f"- controller: the paper's law (eqs. 17-19, 30-31), gains alpha = {tuple(g.alpha)}, k = {tuple(g.k)}, filter init {g.filter_init}",
         f"- B_hat = {diag(e.input_gain)} N m/V^2 (b_hat {e.thrust_coef:.6g}, d_hat {e.drag_coef:.6g}, Kv_hat {e.voltage_const:.6g}, l_hat {e.arm_length:.6g})",
-        f"- **Lambda = B B_hat^-1 = {diag(config.input_gain_mismatch)}**",
+        f"- **Lambda = B B_hat^-1 = {diag(input_gain_mismatch(config))}**",
         f"- V_b = {a.bias_voltage:g} V (eq. 6)",
     ]
     flat = {
         "b_hat": e.thrust_coef, "d_hat": e.drag_coef, "Kv_hat": e.voltage_const, "l_hat": e.arm_length,
-        "B_hat_diag": list(e.input_gain), "Lambda_diag": list(config.input_gain_mismatch),
+        "B_hat_diag": list(e.input_gain), "Lambda_diag": list(input_gain_mismatch(config)),
         "alpha": list(g.alpha), "k": list(g.k), "V_b": a.bias_voltage,
     }  # fmt: skip
     return lines, flat

@@ -26,6 +26,7 @@ from typing import Sequence
 
 from .. import quat
 from ..params import PAPER_ANGLES, PAPER_SCENARIOS, RunConfig
+from .paper_params import input_gain_mismatch
 
 
 
@@ -75,7 +76,7 @@ def region_deg(epsilon: float, row_factor: float) -> float:
 
 
 def analyse(config: RunConfig, worst_initial_deg: tuple[float, float, float] = (PAPER_ANGLES[-1],) * 3) -> GainAnalysis:
-    lam = config.input_gain_mismatch
+    lam = input_gain_mismatch(config)
     k, alpha = config.gains.k, config.gains.alpha
     lam_inv_k = tuple(ki / li for ki, li in zip(k, lam))
     lhs = min(lam_inv_k) * min(alpha) / (max(k) + max(alpha))
@@ -226,7 +227,7 @@ def scale_sweep(
 
 
 def format_scale_sweep(s: ScaleSweep, config: RunConfig) -> str:
-    lam = config.input_gain_mismatch
+    lam = input_gain_mismatch(config)
     lines = ["B scale factor   Lambda (roll/pitch, yaw)   converged   worst last-quarter error"]
     for f, ok, w in zip(s.factors, s.converged, s.worst_error_deg):
         lines.append(f"{f:>14.4g}   {lam[0] * f:>9.4g}, {lam[2] * f:<9.4g}      {'yes' if ok else 'no ':<9}   {w:.3f} deg")

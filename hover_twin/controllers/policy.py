@@ -25,7 +25,7 @@ from .. import _jit  # noqa: F401  (numba's cache folder, before any cached func
 from numba import njit
 
 from .. import quat
-from ..params import ParameterError
+from ..param_checks import ParameterError
 from .base import OUTPUT_VIRTUAL, OUTPUT_VOLTAGE, CompiledController, SignalGroup
 from .discretize import rate_filter, zoh
 from .mlp import ACTIVATIONS, N_FEATURES, PolicyFile, read_policy

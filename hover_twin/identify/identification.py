@@ -1,4 +1,4 @@
-"""What ``hover-twin identify`` prints and writes: the estimates, the gain condition of the fitted plant, the TOML."""
+"""What ``hover-twin identify`` prints and writes: the estimates, what the controller says of the fitted plant, the TOML."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import numpy as np
 
 from .. import controllers
 from ..config import build_config, to_toml
-from ..controllers.paper_gains import GainAnalysis, analyse, format_analysis
 from ..params import RunConfig
 from .fitting import LEVEL, FitResult
 from .parameters import ADDITIVE, FITTABLE
@@ -30,21 +29,15 @@ class Identification:
     undetermined: tuple[str, ...] = ()  # components the log did not determine (their keys left out of the fit)
     selection: Selection | None = None  # the cross-validation that chose the keys (identify --fit auto)
 
-    @property
-    def analysis(self) -> GainAnalysis:
-        return analyse(self.fitted)
+    def relative_95(self) -> dict[str, float]:
+        """Each fitted key's 95 % half width over its estimate (what a controller's report lines scale by)."""
+        r = self.result
+        return {name: hw / est for name, est, hw in zip(r.names, r.estimate, r.half_width) if est != 0}
 
-    def lambda_interval(self) -> tuple[np.ndarray, np.ndarray]:
-        """The 95 % interval of each diagonal entry of Lambda = B B_hat^-1: B is b l Kv^2 (roll, pitch), d Kv^2
-        (yaw); a fitted b or d carries its relative interval over, everything else enters as the config has it."""
-        lam = np.array(self.fitted.input_gain_mismatch)
-        rel = np.zeros(3)
-        for name, est, hw in zip(self.result.names, self.result.estimate, self.result.half_width):
-            if name == "thrust_coef":
-                rel[:2] = hw / est
-            elif name == "drag_coef":
-                rel[2] = hw / est
-        return lam * (1 - rel), lam * (1 + rel)
+    def controller_report(self) -> tuple[list[str], dict]:
+        """(lines, JSON fields) the base config's controller says of the identified plant (its module's
+        ``fit_report``; the paper's: Lambda and the gain condition (43); none for the LQR)."""
+        return controllers.fit_report(self.base, self.fitted, self.relative_95())
 
 
 def identification(
@@ -90,11 +83,36 @@ def check_round_trip(text: str, ident: Identification) -> None:
         raise AssertionError(f"the [plant] table does not round-trip: {plant} != {ident.fitted.plant}")
 
 
-def _fmt(value: float) -> str:
-    return f"{value:.5g}"
+def _sensor_line(base: RunConfig) -> str:
+    noise = base.sensor.noise
+    sensor = f"encoders {base.sensor.counts_per_rev} counts/rev" if base.sensor.counts_per_rev else "unquantised angles"
+    return sensor + (
+        f", {100 * noise:g} % relative quaternion noise (its bias on the angles is modelled)" if noise else ", no added noise"
+    )
 
 
-def format_report(ident: Identification) -> str:
+def _fitting_row(r: FitResult, base: RunConfig) -> tuple[str, str]:
+    """What the fit compared: the closed loop over the log, or open-loop windows of it."""
+    if r.method == "closed-loop":
+        return (
+            "closed loop",
+            (
+                f"the {base.controller.name} controller on the log's references from its first attitude, "
+                f"{r.fit_s:g} s ({round(r.fit_s * base.rates.control_hz)} periods)"
+            ),
+        )
+    w = r.windows
+    return (
+        "windows",
+        (
+            f"{w.count} of {w.length * base.rates.control_dt:g} s from t = {w.lead_in * base.rates.control_dt:g} s "
+            f"({w.n_periods} periods), each from its own fitted attitude and rates"
+        ),
+    )
+
+
+def _inputs(ident: Identification) -> list[str]:
+    """The log, the fit's method, the sensor model and the keys taken from the base config, aligned."""
     r, log, base = ident.result, ident.log, ident.base
     p = r.parameterization
     fixed = [
@@ -102,44 +120,27 @@ def format_report(ident: Identification) -> str:
         for k in dict.fromkeys(("thrust_coef", "drag_coef", "inertia", "voltage_const", "arm_length", *FITTABLE))
         if k not in p.keys
     ]
-    noise = base.sensor.noise
-    sensor = f"encoders {base.sensor.counts_per_rev} counts/rev" if base.sensor.counts_per_rev else "unquantised angles"
-    sensor += (
-        f", {100 * noise:g} % relative quaternion noise (its bias on the angles is modelled)" if noise else ", no added noise"
-    )
-    if r.method == "closed-loop":
-        fitting_row = (
-            "closed loop",
-            (
-                f"the {base.controller.name} controller on the log's references from its first attitude, "
-                f"{r.fit_s:g} s ({round(r.fit_s * base.rates.control_hz)} periods)"
-            ),
-        )
-    else:
-        w = r.windows
-        fitting_row = (
-            "windows",
-            (
-                f"{w.count} of {w.length * base.rates.control_dt:g} s from t = {w.lead_in * base.rates.control_dt:g} s "
-                f"({w.n_periods} periods), each from its own fitted attitude and rates"
-            ),
-        )
     read = "time_s, V1..V4, roll/pitch/yaw_meas_deg" if log.source == "csv" else "the seven sample_data_*.mat files"
     rows = [
         ("log", f"{log.path.name}: {log.n} rows, {log.duration_s:g} s at {1 / log.dt:.4g} Hz; read {read}"),
-        fitting_row,
-        ("sensor model (base config)", sensor),
+        _fitting_row(r, base),
+        ("sensor model (base config)", _sensor_line(base)),
         ("from the base config", ", ".join(fixed)),
     ]
     width = max(len(k) for k, _ in rows)
-    out = [f"{k:<{width}}  {v}" for k, v in rows]
-    out.append("")
-    base_values = p.values(base.plant)
+    return [f"{k:<{width}}  {v}" for k, v in rows]
+
+
+def _estimates(ident: Identification) -> list[str]:
+    """The table of the fitted keys (estimate, interval, relative width, base value, unit) and their correlations."""
+    r = ident.result
+    p = r.parameterization
     table = [("key", "estimate", f"{100 * LEVEL:g} % interval", "+/-", "base", "unit")]
-    for name, unit, est, hw, b in zip(r.names, p.units, r.estimate, r.half_width, base_values):
+    for name, unit, est, hw, b in zip(r.names, p.units, r.estimate, r.half_width, p.values(ident.base.plant)):
         rel = f"{100 * hw / abs(est):.3g} %" if est and name.split("[")[0] not in ADDITIVE else f"{hw:.3g}"
         table.append((name, f"{est:.6g}", f"[{est - hw:.6g}, {est + hw:.6g}]", rel, f"{b:.5g}", unit))
     widths = [max(len(row[i]) for row in table) for i in range(6)]
+    out = []
     for row in table:
         cells = [
             row[0].ljust(widths[0]),
@@ -157,33 +158,32 @@ def format_report(ident: Identification) -> str:
             for j in range(i + 1, len(r.names))
         ]
         out.append("correlation: " + ", ".join(pairs))
-    out.append("")
+    return out
+
+
+def _residual(r: FitResult) -> str:
+    """The fit's residual against the base plant's, per axis."""
     axes = " / ".join(f"{v:.4g}" for v in r.rms_axis_deg)
     if r.method == "closed-loop":
         base_axes = " / ".join(f"{v:.4g}" for v in r.rms_base_axis_deg)
-        out.append(
+        return (
             f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
             f"the base plant's, in the same closed loop: {r.rms_base_deg:.4g} deg ({base_axes})"
         )
-    else:
-        out.append(
-            f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
-            f"the base plant's, in {r.short_window_s:g} s windows from fitted states: {r.rms_base_deg:.4g} deg"
-        )
-    lam = ident.fitted.input_gain_mismatch
-    lo, hi = ident.lambda_interval()
-    lam_base = base.input_gain_mismatch
-    out.append(
-        "Lambda = B B_hat^-1  "
-        + ", ".join(f"{v:.5g} [{a:.4g}, {b:.4g}]" for v, a, b in zip(lam, lo, hi))
-        + f" (base plant: {', '.join(_fmt(v) for v in lam_base)}; B_hat from [estimates])"
+    return (
+        f"fit residual   {r.rms_deg:.4g} deg RMS (roll / pitch / yaw {axes}); "
+        f"the base plant's, in {r.short_window_s:g} s windows from fitted states: {r.rms_base_deg:.4g} deg"
     )
-    out.append("")
-    out.append("the paper's gain condition (43) with the identified plant (as check-gains --no-sweep):")
-    out.append(format_analysis(ident.analysis))
-    out.append("")
+
+
+def format_report(ident: Identification) -> str:
+    """The printed report: what was fitted from what, the estimates, the residual, what the base config's
+    controller says of the identified plant, the fit's cost and (``--fit auto``) the selection."""
+    r = ident.result
     what = "closed-loop runs" if r.method == "closed-loop" else "replays of the log"
-    out.append(f"fit: {r.evaluations} {what}, {r.wall_time_s:.1f} s")
+    out = [*_inputs(ident), "", *_estimates(ident), "", _residual(r)]
+    out += ident.controller_report()[0]
+    out += ["", f"fit: {r.evaluations} {what}, {r.wall_time_s:.1f} s"]
     if ident.selection is not None:
         out += ["", format_selection(ident.selection)]
     return "\n".join(out)
@@ -191,10 +191,9 @@ def format_report(ident: Identification) -> str:
 
 def report_dict(ident: Identification) -> dict:
     """``identify --json``: every figure of :func:`format_report` as plain values."""
-    from ..jsonfile import dataclass_dict, log_summary, per_axis
+    from ..jsonfile import log_summary, per_axis
 
     r, p = ident.result, ident.result.parameterization
-    lo, hi = ident.lambda_interval()
     out = {
         "log": log_summary(ident.log),
         "method": r.method,
@@ -209,8 +208,7 @@ def report_dict(ident: Identification) -> dict:
         "correlation": r.correlation,
         "residual_rms_deg": {"all": r.rms_deg, **per_axis(r.rms_axis_deg)},
         "base_residual_rms_deg": r.rms_base_deg,
-        "lambda": {"value": list(ident.fitted.input_gain_mismatch), "low_95": lo, "high_95": hi, "base": list(ident.base.input_gain_mismatch)},
-        "gain_condition_43": dataclass_dict(ident.analysis),
+        **ident.controller_report()[1],
         "evaluations": r.evaluations,
         "wall_time_s": r.wall_time_s,
     }

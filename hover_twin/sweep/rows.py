@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from .. import quat
+from .. import controllers, quat
 from ..metrics import Metrics, compute
 from ..files import OutputError, atomic_path
 from ..result import ExitStatus, SimResult
@@ -48,7 +49,13 @@ class RowMetrics(Metrics):
         return cls(**compute(result).as_dict(), tail_max_error_deg=tail, converged=converged(result, tail))
 
 
-# The one schema: (name, Arrow type, value from the run's spec s, result r and RowMetrics m)
+def _controller_column(name: str, owner: str, value: Callable) -> tuple[str, str, Callable]:
+    """A controller's own column (its SWEEP_COLUMNS): its value in that controller's rows, NaN in the others'."""
+    return (name, "float64", lambda s, r, m: value(s.config) if s.config.controller.name == owner else math.nan)
+
+
+# The one schema: (name, Arrow type, value from the run's spec s, result r and RowMetrics m); after the
+# plant's keys, every registered controller's own columns (the paper's lambda_1..3: Lambda = B B_hat^-1)
 COLUMNS: tuple[tuple[str, str, Callable], ...] = (
     ("run", "int64", lambda s, r, m: s.index),
     ("scenario", "string", lambda s, r, m: s.scenario),
@@ -67,9 +74,7 @@ COLUMNS: tuple[tuple[str, str, Callable], ...] = (
     ("J_z", "float64", lambda s, r, m: s.config.plant.inertia[2]),
     ("J_r", "float64", lambda s, r, m: s.config.plant.rotor_inertia),
     ("motor_tau_s", "float64", lambda s, r, m: s.config.plant.motor_time_constant),
-    ("lambda_1", "float64", lambda s, r, m: s.config.input_gain_mismatch[0]),
-    ("lambda_2", "float64", lambda s, r, m: s.config.input_gain_mismatch[1]),
-    ("lambda_3", "float64", lambda s, r, m: s.config.input_gain_mismatch[2]),
+    *(_controller_column(name, owner, value) for name, owner, value in controllers.sweep_columns()),
     ("status", "string", lambda s, r, m: r.status.value),
     ("message", "string", lambda s, r, m: r.message),
     ("diverged", "bool_", lambda s, r, m: r.status is not ExitStatus.COMPLETED),
