@@ -1,7 +1,8 @@
 """TOML configuration: every key optional, unknown keys are errors, command-line values override.
 
-The schema is the set of fields of the dataclasses in :mod:`hover_twin.params`, with their
-annotated types; each table maps to one of them (``[sweep]`` to :class:`hover_twin.sweep.SweepSettings`).
+The schema is the set of fields of the dataclasses of :data:`hover_twin.params.TABLE_TYPES` (the
+shared tables and each registered controller's own), with their annotated types; each table maps to
+one of them (``[sweep]`` to :class:`hover_twin.sweep.SweepSettings`).
 Errors are :class:`ConfigError` with a message that names the key and what was
 expected, ready to print as one line.
 """
