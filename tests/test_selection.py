@@ -99,6 +99,8 @@ def test_identify_json_and_compare_json_carry_every_figure(damped_rig, tmp_path,
     first = ident["keys"][0]
     assert f"{first['estimate']:.6g}" in text and ident["method"] == "closed-loop"
     assert ident["residual_rms_deg"]["roll"] > 0 and "selection" not in ident
+    # the rig ran the LQR: the report says nothing of the paper's law (its Lambda, its condition (43))
+    assert "lambda" not in ident and "gain_condition_43" not in ident and "Lambda" not in text and "(43)" not in text
     cj = tmp_path / "compare.json"
     assert main(["compare", str(log.path), "--config", str(out), "--from", "3", "--horizons", "0.1", "--json", str(cj)]) == 0
     text = capsys.readouterr().out
