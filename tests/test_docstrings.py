@@ -36,7 +36,7 @@ import pytest
 import hover_twin
 from hover_twin.config import ConfigError
 
-LEFT_OUT = ("hover_twin.params", "hover_twin.controllers")  # their docstrings come with their move
+LEFT_OUT: tuple[str, ...] = ()  # every module of a public name is checked
 MEMBERS_CHECKED = ("metrics", "hil")  # modules of __all__ whose members are checked one by one
 SECTION = re.compile(r"^(\s*)(Args|Arguments|Parameters|Returns|Yields|Raises|Attributes|Examples?|Notes?|Warnings?):\s*$")
 # griffe reads "name (type): text" at the start of a Returns section as the value's name and type

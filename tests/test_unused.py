@@ -43,7 +43,7 @@ EXCEPTIONS: dict[str, str] = {
     # called by a framework by name
     "HoverVectorEnv.close_extras": "Gymnasium's VectorEnv.close calls it",
     # in hover_twin/params.py, which the move of the parameter tables rewrites: for it to settle
-    "PlantParams.mass_matrix_inertia": "the inertia a test holds MuJoCo's mass matrix against",
+    "mass_matrix_inertia": "the inertia a test holds MuJoCo's mass matrix against",
     "PlantParams.ideal_thrust_curve": "used by no code, only asserted by a test: to go with the move",
 }
 
