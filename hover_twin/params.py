@@ -62,15 +62,21 @@ class PlantParams:
 
     Attributes:
         inertia: J_x, J_y, J_z of frame and rotors about the pivot, kg m^2, body axes (triangle inequality).
-        thrust_coef, drag_coef, voltage_const, arm_length: b, d, Kv, l of eq. (2).
+        thrust_coef: b of eq. (2), N/(rad/s)^2.
+        drag_coef: d of eq. (2), N m/(rad/s)^2.
+        voltage_const: Kv of eq. (2), rad/(s V).
+        arm_length: l of eq. (2), m.
         rotor_inertia: J_r, kg m^2 (0: no spinning rotors).
         motor_time_constant: first-order lag of thrust and rotor speed, s (0: ideal).
         tilt_limit_deg: the rig's stop on the angle between body z and world z (inf: none).
         rotor_reaction: the motors' reaction torque -J_r dOmega/dt on the frame (not in eq. 2).
-        joint_damping, joint_friction: viscous (N m s/rad) and Coulomb (N m) friction per axis.
+        joint_damping: viscous friction per body axis, N m s/rad.
+        joint_friction: Coulomb friction (a stiction band) per body axis, N m.
         com_offset: the moving mass's centre from the pivot, m, body axes (within ``MAX_COM_OFFSET_M``).
-        thrust_deadzone_V, thrust_linear_V: V0 and c of the thrust curve F = b Kv^2 s (s + c), s = max(V - V0, 0).
-        joint_breakaway, stribeck_speed: F_b and v_s of the stiction above.
+        thrust_deadzone_V: V0 of the thrust curve F = b Kv^2 s (s + c), s = max(V - V0, 0), V.
+        thrust_linear_V: c of that curve, V (0 with V0 = 0: eq. 2).
+        joint_breakaway: F_b of the stiction above, N m over the Coulomb level per body axis (0: off).
+        stribeck_speed: v_s of the stiction above, rad/s.
         thrust_gain: g_1..g_4 above.
         motor_slew_V_s: S above.
         joint: ``"ball"`` (the paper's rigid body on a ball joint) or ``"gimbal"`` (the rig's three hinges).
@@ -178,6 +184,7 @@ class PlantParams:
 
     @property
     def has_rotors(self) -> bool:
+        """Whether the model has spinning rotor bodies (``rotor_inertia > 0``)."""
         return self.rotor_inertia > 0
 
     @property
@@ -295,10 +302,14 @@ class ScenarioParams:
         name: one of :data:`SCENARIOS` (``"custom"`` for another ``track_axis`` or ``step_deg``).
         initial_euler_deg: roll, pitch, yaw at t = 0, deg (pitch inside (-89, 89)).
         duration: simulated time, s, a whole number of control periods.
-        amplitude_deg, frequency: A (deg) and w (rad/s) of the sine of eq. (46).
+        amplitude_deg: A of the sine of eq. (46), deg.
+        frequency: w of the sine of eq. (46), rad/s.
         track_axis: the axis the sine drives: roll, pitch, yaw or none.
         step_deg: constant offsets on roll, pitch, yaw from t = 0, deg.
-        square_amplitude_deg, square_period_s, square_phase_s: ``name = "square"``'s waves per axis.
+        square_amplitude_deg: ``name = "square"``: A per axis, deg (+A for the first half of each period
+            after the phase delay, -A for the second half and before the delay).
+        square_period_s: the square waves' periods per axis, s.
+        square_phase_s: the square waves' phase delays per axis, s.
         reference: ``name = "file"``: a QUARC folder or a CSV of the reference.
 
     Raises:
@@ -369,9 +380,14 @@ class DisturbanceParams:
     config table ``[disturbance]``.
 
     Attributes:
-        torque_body: a constant torque, N m, for ``torque_start <= t < torque_end`` (s).
-        sinusoid_amplitude, sinusoid_frequency, sinusoid_phase: a sin(w t + phase) per axis (N m, rad/s, rad).
-        gust_std, gust_time_constant: an Ornstein-Uhlenbeck torque's stationary std per axis (N m) and correlation time (s).
+        torque_body: a constant torque, N m, for ``torque_start <= t < torque_end``.
+        torque_start: when the constant torque starts, s.
+        torque_end: when it ends, s.
+        sinusoid_amplitude: a of a sin(w t + phase) per axis, N m.
+        sinusoid_frequency: w of the sinusoid per axis, rad/s.
+        sinusoid_phase: its phase per axis, rad.
+        gust_std: an Ornstein-Uhlenbeck torque's stationary std per axis, N m.
+        gust_time_constant: its correlation time, s.
 
     Raises:
         ParameterError: on construction, naming the key.
@@ -403,6 +419,7 @@ class DisturbanceParams:
 
     @property
     def active(self) -> bool:
+        """Whether any torque is on (a constant, a sinusoid or gusts)."""
         return any(self.torque_body) or any(self.sinusoid_amplitude) or self.has_gust
 
     @property
@@ -415,8 +432,9 @@ class FaultParams:
     """Injected faults: a weak motor, measurement latency, encoder dropouts, config table ``[faults]``.
 
     Attributes:
-        motor: 1..4, the weak motor (0: none); its thrust and drag torque times ``motor_efficiency`` (0..1)
-            from ``motor_fault_time`` (s).
+        motor: 1..4, the weak motor (0: none).
+        motor_efficiency: 0..1, the weak motor's thrust and drag torque scale.
+        motor_fault_time: when the motor weakens, s.
         sensor_delay_periods: the controller gets the measurement of that many control periods ago.
         encoder_dropout_probability: per sample after the first, in [0, 1): the reading repeats the previous one.
 
@@ -446,6 +464,7 @@ class FaultParams:
 
     @property
     def active(self) -> bool:
+        """Whether any fault is on (a weak motor, a delay or dropouts)."""
         return (self.motor and self.motor_efficiency != 1.0) or self.sensor_delay_periods > 0 or self.encoder_dropout_probability > 0
 
 
