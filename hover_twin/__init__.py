@@ -47,6 +47,7 @@ _API: dict[str, tuple[str, str | None]] = {
     "PolicyParams": ("hover_twin.params", "PolicyParams"),
     "DisturbanceParams": ("hover_twin.params", "DisturbanceParams"),
     "FaultParams": ("hover_twin.params", "FaultParams"),
+    "HoverTwinError": ("hover_twin.errors", "HoverTwinError"),
     "ParameterError": ("hover_twin.params", "ParameterError"),
     "load_config": ("hover_twin.config", "load_config"),
     "build_config": ("hover_twin.config", "build_config"),

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
+from .errors import HoverTwinError
 from . import quat
 from .core.batch import run_batch
 from .fit_table import FitTable
@@ -39,18 +40,18 @@ MIN_MOTOR_TIME_CONSTANT_S = 1e-4  # a drawn lag stays a lag: the batch's structu
 BISECTION_STEPS = 40
 
 
-class BandError(ValueError):
+class BandError(HoverTwinError, ValueError):
     """A band that cannot be drawn, as one line."""
 
 
-def check_members(n: int, flag: str = "--band") -> None:
+def check_members(n: int, flag: str = "n") -> None:
     if isinstance(n, bool) or not isinstance(n, int) or n < MIN_MEMBERS:
-        raise BandError(f"{flag}: expected at least {MIN_MEMBERS} twins (a 95 % band of fewer is noise), got {n!r}")
+        raise BandError(f"{flag}: expected at least {MIN_MEMBERS} twins (a 95 % band of fewer is noise), got {n!r}", argument=flag)
 
 
-def require_fit(fit: FitTable | None, source: str = "--config", flag: str = "--band") -> FitTable:
+def require_fit(fit: FitTable | None, source: str = "the config", flag: str = "fit") -> FitTable:
     if fit is None:
-        raise BandError(f"{flag}: {source} has no [fit] table (write one with hover-twin identify --out FITTED.toml)")
+        raise BandError(f"{flag}: {source} has no [fit] table (write one with hover-twin identify --out FITTED.toml)", argument=flag)
     return fit
 
 

@@ -16,6 +16,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable
 
+from .errors import HoverTwinError
 from .params import MAX_DURATION_S, ParameterError, PlantParams, RateParams, RunConfig, ScenarioParams
 
 # every table of a RunConfig, in its field order (which to_toml and so the sweep plan hash keep)
@@ -27,7 +28,7 @@ CUSTOM_ONLY = ("track_axis", "step_deg")
 LATER_KEYS = {"plant": ("joint_breakaway", "stribeck_speed", "thrust_gain", "motor_slew_V_s", "joint", "gimbal_inertia")}
 
 
-class ConfigError(ValueError):
+class ConfigError(HoverTwinError, ValueError):
     """A configuration problem, as one line for the user."""
 
 
@@ -89,17 +90,17 @@ def read_toml(path: Path) -> dict:
     try:
         text = Path(path).read_bytes()
     except FileNotFoundError:
-        raise ConfigError(f"--config: no such file: {path}") from None
+        raise ConfigError(f"config: no such file: {path}", argument="config") from None
     except IsADirectoryError:
-        raise ConfigError(f"--config: is a directory: {path}") from None
+        raise ConfigError(f"config: is a directory: {path}", argument="config") from None
     except OSError as exc:
-        raise ConfigError(f"--config: cannot read {path}: {exc.strerror}") from None
+        raise ConfigError(f"config: cannot read {path}: {exc.strerror}", argument="config") from exc
     try:
         return tomllib.loads(text.decode("utf-8"))
     except UnicodeDecodeError:
-        raise ConfigError(f"--config: {path} is not UTF-8 text") from None
+        raise ConfigError(f"config: {path} is not UTF-8 text", argument="config") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from None
+        raise ConfigError(f"config: {path} is not valid TOML: {exc}", argument="config") from exc
 
 
 def _table_values(doc: dict) -> dict[str, dict[str, Any]]:
@@ -158,7 +159,7 @@ def _file_duration(scenario_values: dict[str, Any], rates: RateParams) -> None:
     if "duration" not in scenario_values and not length <= MAX_DURATION_S:
         raise ConfigError(
             f"scenario.reference: {Path(path).name} lasts {length:g} s, longer than the longest run ({MAX_DURATION_S:g} s); "
-            "a --duration runs its start"
+            "a scenario.duration runs its start"
         )
     duration = scenario_values.setdefault("duration", length)
     if duration > length + 1e-9:

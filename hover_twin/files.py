@@ -7,7 +7,8 @@
   written straight into it, no temporary file, no rename.
 
 A write that fails (no space left, an I/O error, the folder removed) raises :class:`WriteFailed`,
-which names the flag, the path and the OS error in one line; the temporary file is removed.
+which names the output (``flag``: the caller's argument, or the command line's flag), the path and
+the OS error in one line; the temporary file is removed.
 Temporary files alive at any moment are registered, so that a forced exit (a signal while a
 write is stuck, :mod:`hover_twin.signals`) can remove them too.
 """
@@ -24,25 +25,27 @@ import threading
 from pathlib import Path
 from typing import IO, Iterator
 
+from .errors import HoverTwinError
+
 STDOUT = "-"
 
 _live_temporaries: set[str] = set()
 _lock = threading.Lock()
 
 
-class OutputError(OSError):
+class OutputError(HoverTwinError, OSError):
     """An output path cannot be written (found before anything runs: bad input, exit code 2)."""
 
 
-class WriteFailed(OSError):
-    """A write failed while the work went on (exit code 3): flag, path and the OS error in one line."""
+class WriteFailed(HoverTwinError, OSError):
+    """A write failed while the work went on (exit code 3): the output's name, path and the OS error in one line."""
 
     def __init__(self, flag: str, path: str | Path, error: BaseException):
         reason = getattr(error, "strerror", None) or (str(error).splitlines()[0] if str(error) else type(error).__name__)
         found = re.search(r"errno (\d+)", reason, flags=re.IGNORECASE)
         if found:  # libraries (pyarrow) wrap the OS error in their own text: "... [errno 28] ..."
             reason = os.strerror(int(found.group(1)))
-        super().__init__(f"{flag} {path}: {reason}")
+        super().__init__(f"{flag} {path}: {reason}", argument=flag)
         self.flag, self.path, self.error = flag, str(path), error
 
 
@@ -76,9 +79,9 @@ class Target:
         except FileNotFoundError:
             mode = None
         except OSError as exc:
-            raise OutputError(f"{flag}: cannot use {self.path}: {exc.strerror}") from None
+            raise OutputError(f"{flag}: cannot use {self.path}: {exc.strerror}", argument=flag) from exc
         if mode is not None and stat.S_ISDIR(mode):
-            raise OutputError(f"{flag}: {self.path} is a directory")
+            raise OutputError(f"{flag}: {self.path} is a directory", argument=flag)
         self.kind = "stream" if mode is not None and (stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)) else "file"
 
     @property
@@ -91,15 +94,15 @@ class Target:
             return self
         if self.streamed:
             if not os.access(self.final, os.W_OK):
-                raise OutputError(f"{self.flag}: cannot write to {self.path}: permission denied")
+                raise OutputError(f"{self.flag}: cannot write to {self.path}: permission denied", argument=self.flag)
             return self
         folder = self.final.parent if str(self.final.parent) else Path(".")
         if not folder.exists():
-            raise OutputError(f"{self.flag}: folder does not exist: {folder}")
+            raise OutputError(f"{self.flag}: folder does not exist: {folder}", argument=self.flag)
         if not folder.is_dir():
-            raise OutputError(f"{self.flag}: not a folder: {folder}")
+            raise OutputError(f"{self.flag}: not a folder: {folder}", argument=self.flag)
         if not os.access(folder, os.W_OK | os.X_OK):
-            raise OutputError(f"{self.flag}: folder is not writable: {folder}")
+            raise OutputError(f"{self.flag}: folder is not writable: {folder}", argument=self.flag)
         return self
 
     def failed(self, error: BaseException) -> WriteFailed:
@@ -203,7 +206,7 @@ def atomic_path(path: str | Path | Target, flag: str = "output") -> Iterator[Pat
     published when the block succeeds; a stream target's own path. Failures become WriteFailed."""
     target = path if isinstance(path, Target) else Target(path, flag)
     if target.stdout:
-        raise OutputError(f"{target.flag}: this format cannot be written to standard output")
+        raise OutputError(f"{target.flag}: this format cannot be written to standard output", argument=target.flag)
     if target.streamed:
         try:
             yield target.final
@@ -249,7 +252,7 @@ def check_figure_format(path: str | Path, flag: str) -> None:
 
     supported = FigureCanvasBase.get_supported_filetypes()
     if figure_format(path) not in supported:
-        raise OutputError(f"{flag}: {path}: not a figure format matplotlib writes (one of .{', .'.join(sorted(supported))})")
+        raise OutputError(f"{flag}: {path}: not a figure format matplotlib writes (one of .{', .'.join(sorted(supported))})", argument=flag)
 
 
 def check_distinct(*outputs: tuple[str | Path | None, str]) -> None:
@@ -260,7 +263,7 @@ def check_distinct(*outputs: tuple[str | Path | None, str]) -> None:
             continue
         key = os.path.realpath(path)
         if key in seen:
-            raise OutputError(f"{flag}: {path} is also {seen[key]}'s output")
+            raise OutputError(f"{flag}: {path} is also {seen[key]}'s output", argument=flag)
         seen[key] = flag
 
 

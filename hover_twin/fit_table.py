@@ -16,13 +16,14 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import HoverTwinError
 from .config import read_toml
 from .params import PlantParams
 
 FIELDS = ("method", "log", "level", "dof", "names", "estimate", "covariance", "residual_rms_deg", "undetermined", "priors")
 
 
-class FitTableError(ValueError):
+class FitTableError(HoverTwinError, ValueError):
     """A [fit] table the band cannot use, as one line."""
 
 

@@ -38,7 +38,7 @@ def per_axis(values) -> dict:
     return {axis: v for axis, v in zip(AXES, np.asarray(values, dtype=float))}
 
 
-def write_json(path: str | Path, report: dict, flag: str = "--json") -> None:
+def write_json(path: str | Path, report: dict, flag: str = "json") -> None:
     write_text(path, json.dumps(plain(report), indent=2, allow_nan=False) + "\n", flag)
 
 

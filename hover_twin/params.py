@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from . import controllers
+from .errors import HoverTwinError
 
 MOVING_MASS_KG = 2.85  # Quanser user manual; centred on the pivot (unless plant.com_offset says otherwise)
 MAX_COM_OFFSET_M = 0.05  # a centre of mass further off the pivot than this is no longer this rig
@@ -35,7 +36,7 @@ JOINTS = ("ball", "gimbal")
 FILTER_INITS = ("zero", "bumpless")
 
 
-class ParameterError(ValueError):
+class ParameterError(HoverTwinError, ValueError):
     """A parameter has a value the twin cannot use; ``key`` names it as in the config file."""
 
     def __init__(self, key: str, message: str):

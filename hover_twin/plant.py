@@ -16,6 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .errors import HoverTwinError
 from .params import MOVING_MASS_KG, ROTOR_MASS_KG, SPIN_SERVO_STEPS, PlantParams, RateParams
 
 # installed: hover_twin/models (mapped from the repository's models/); from a checkout: ../models
@@ -44,8 +45,17 @@ TILT_PROBE_HEIGHT = 0.3  # m, site on body z above the pivot
 TILT_ANCHOR_HEIGHT = 0.5  # m, fixed site above the pivot (unequal heights keep the tendon length > 0)
 
 
-class ModelError(RuntimeError):
-    """The model file is missing or does not compile."""
+class ModelError(HoverTwinError, RuntimeError):
+    """The model file (argument ``model_path``, the config's model) is missing, does not parse or compile, or is
+    not the test bed; the message starts ``model:``, MuJoCo's own message is in it and chained."""
+
+    argument = "model"
+
+
+def _mujoco_message(exc: BaseException) -> str:
+    """MuJoCo's error text on one line: its lines (the error, then the element and line) joined."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return "; ".join(lines) if lines else type(exc).__name__
 
 
 def tilt_tendon_length(tilt_rad: float) -> float:
@@ -83,9 +93,9 @@ class Plant:
 def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAULT_MODEL) -> mujoco.MjSpec:
     path = Path(model_path)
     if path.is_dir():
-        raise ModelError(f"--model: {path} is a directory, not an MJCF file")
+        raise ModelError(f"model: {path} is a directory, not an MJCF file")
     if not path.exists():
-        raise ModelError(f"--model: model file not found: {path}")
+        raise ModelError(f"model: model file not found: {path}")
     # MuJoCo's warnings while parsing (e.g. no decoder for a file without an .xml extension) would
     # otherwise go to stderr and to MUJOCO_LOG.TXT in the working folder: bad input writes nothing
     parse_warnings: list[str] = []
@@ -94,8 +104,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with the parser's message
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelError(f"--model: cannot parse {path}: {first}") from None
+        raise ModelError(f"model: cannot parse {path}: {_mujoco_message(exc)}") from exc
     finally:
         mujoco.set_mju_user_warning(previous)
     for text in parse_warnings:  # a model that parsed: its warnings are still said
@@ -104,7 +113,7 @@ def build_spec(params: PlantParams, rates: RateParams, model_path: Path = DEFAUL
     def need(kind: str, name: str):
         element = getattr(spec, kind)(name)
         if element is None:
-            raise ModelError(f"--model: {path} is not the hover test bed: no {kind} named {name!r}")
+            raise ModelError(f"model: {path} is not the hover test bed: no {kind} named {name!r}")
         return element
 
     spec.option.timestep = rates.physics_dt
@@ -189,8 +198,7 @@ def build_plant(params: PlantParams, rates: RateParams, model_path: Path = DEFAU
     try:
         model = spec.compile()
     except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelError(f"--model: {model_path} does not compile: {first}") from None
+        raise ModelError(f"model: {model_path} does not compile: {_mujoco_message(exc)}") from exc
 
     def actuator_id(name: str) -> int:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
@@ -244,7 +252,7 @@ def _check_layout(plant: Plant, model_path: Path) -> None:
     if plant.spin_qpos and (plant.spin_qpos != tuple(range(nq, nq + 4)) or plant.spin_dof != (3, 4, 5, 6)):
         problems.append("spin1..4 must follow the pivot in order")
     if problems:
-        raise ModelError(f"--model: {model_path} is not laid out as models/hover.xml: {problems[0]}")
+        raise ModelError(f"model: {model_path} is not laid out as models/hover.xml: {problems[0]}")
 
 
 def gimbal_state(euler_rad: np.ndarray, omega_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

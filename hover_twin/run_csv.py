@@ -51,7 +51,7 @@ class CsvSink:
     at the path untouched. A failed write raises :class:`~hover_twin.files.WriteFailed`.
     """
 
-    def __init__(self, path: Path | str | Target, flag: str = "--csv"):
+    def __init__(self, path: Path | str | Target, flag: str = "csv"):
         self.target = path if isinstance(path, Target) else Target(path, flag)
         self.path = self.target.path
         self._writer: Writer | None = None

@@ -181,7 +181,7 @@ def test_a_worker_with_other_versions_is_refused_naming_both(cluster, client):
         with pytest.raises(VersionRefused) as err:
             connect(cluster.scheduler_address)
         text = str(err.value)
-        assert "\n" not in text and text.startswith("--scheduler: worker " + other)
+        assert "\n" not in text and text.startswith("scheduler: worker " + other)
         assert "mujoco 0.0.1" in text and f"mujoco {real[0]}" in text and "hover_twin" not in text
         client.run(set_versions, real[0], "9.9.9", workers=[other])
         with pytest.raises(VersionRefused, match=rf"hover_twin 9\.9\.9 \(source \w+\), this machine hover_twin {re.escape(real[1])} \(source \w+\)"):

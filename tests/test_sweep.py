@@ -54,7 +54,7 @@ def test_angles_and_initial_conditions():
     assert parse_angles("5:25:5") == (5.0, 10.0, 15.0, 20.0, 25.0)
     assert parse_angles("0,7.5") == (0.0, 7.5)
     for bad in ("5:25", "5:25:0", "25:5:5", "a:b:c", "nan,1"):
-        with pytest.raises(ConfigError, match="--angles"):
+        with pytest.raises(ConfigError, match="^angles: "):
             parse_angles(bad)
     assert len(plan(SweepRequest(short(), SweepSettings(), ics="diagonal"))) == 10
     specs = plan(SweepRequest(short(), SweepSettings(), ics="grid", scenarios=("pitch",)))
@@ -199,7 +199,7 @@ def test_resume_refuses_another_plan_and_a_stale_part(tmp_path):
     with pytest.raises(OutputError, match="different sweep"):
         run_sweep(base, SweepSettings(), angles=(5, 10), out=out, resume=True, workers=1)
     sw.write_rows([], part_path(out), "parquet")
-    with pytest.raises(OutputError, match="--resume"):
+    with pytest.raises(OutputError, match="^out: .* holds an interrupted sweep"):
         run_sweep(base, SweepSettings(), angles=(5,), out=out, workers=1)
     with pytest.raises(OutputError, match=r"\.parquet or \.csv"):
         run_sweep(base, SweepSettings(), angles=(5,), out=tmp_path / "s.txt", workers=1)

@@ -9,12 +9,12 @@ from typing import Sequence
 
 from .. import __version__
 from ..config import ConfigError
-from ..files import OutputError
+from ..files import OutputError, WriteFailed
 from ..params import ParameterError
 from ..plant import ModelError
 from ..signals import exit_deadline
 from . import check_gains, compare, drive, identify, run, serve, sweep, view
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError
+from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, UsageError, one_line
 from .run import config_from_args, format_summary
 
 __all__ = ["main", "build_parser", "config_from_args", "format_summary"]
@@ -47,8 +47,11 @@ def _main(argv: Sequence[str] | None) -> int:
             args = parser.parse_args(["run", *(argv if argv is not None else sys.argv[1:])])
         return args.func(args)
     except (UsageError, ConfigError, OutputError, ModelError, ParameterError) as exc:
-        print(f"hover-twin: error: {exc}", file=sys.stderr)
+        print(f"hover-twin: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+    except WriteFailed as exc:  # an output that failed while the work went on (a command's own cases say more)
+        print(f"hover-twin: error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_FAULT
     except KeyboardInterrupt:
         print("hover-twin: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

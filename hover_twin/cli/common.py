@@ -7,6 +7,8 @@ import math
 import sys
 from pathlib import Path
 
+from ..errors import HoverTwinError
+
 EXIT_OK, EXIT_USAGE, EXIT_FAULT, EXIT_INTERRUPTED = 0, 2, 3, 130
 
 
@@ -42,8 +44,29 @@ def whole_number(low: int):
     return parse
 
 
-class UsageError(Exception):
+class UsageError(HoverTwinError):
     """Bad input found by a subcommand: one line for the user, exit code 2."""
+
+
+# A library message starts with the argument it is about, as a Python caller wrote it
+# (HoverTwinError.argument); the command line says the flag the user typed there instead.
+FLAGS = {
+    "model": "--model", "config": "--config", "fit keys": "--fit", "out": "--out", "resume": "--resume",
+    "scheduler": "--scheduler", "vary": "--vary", "angles": "--angles", "ics": "--ics", "scenarios": "--scenario",
+    "connect": "--connect", "spawn": "--spawn", "rrd": "--rrd", "csv": "--csv", "json": "--json",
+    "figure": "--figure", "suggest": "--suggest",
+}  # fmt: skip
+
+
+def one_line(error: BaseException | str, *arguments: str) -> str:
+    """The one line the command prints for a library error: its text, with the argument it begins
+    with (the error's ``argument``, or one of ``arguments`` for a result's message, which is text
+    only) said as the command's flag."""
+    text = str(error)
+    for name in (getattr(error, "argument", None), *arguments):
+        if name in FLAGS and text.startswith(name) and text[len(name) : len(name) + 1] in (":", " "):
+            return FLAGS[name] + text[len(name) :]
+    return text
 
 
 def add_config(parser: argparse.ArgumentParser, help_text: str = "configuration file (every key optional)") -> None:
@@ -71,7 +94,7 @@ def exit_code(status, message: str) -> int:
     from ..result import ExitStatus
 
     if status is ExitStatus.OUTPUT_ERROR:
-        print(f"hover-twin: error: {message}", file=sys.stderr)
+        print(f"hover-twin: error: {one_line(message, 'csv', 'rrd')}", file=sys.stderr)
         return EXIT_FAULT
     if status is ExitStatus.INTERRUPTED:
         return EXIT_INTERRUPTED

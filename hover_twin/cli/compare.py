@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .. import controllers
 from ..signals import interrupts_deferred, terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, finite_float, whole_number
+from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, finite_float, one_line, whole_number
 
 
 def _horizons(text: str) -> tuple[float, ...]:
@@ -64,7 +64,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     try:
         log = read_log(args.log)
     except LogError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     config, file_sets_controller = config_for_log(args.config, log)
     controller = args.controller or (None if file_sets_controller else controllers.RIG_DEFAULT)
     if args.from_s < 0:
@@ -78,10 +78,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         from ..fit_table import read_fit
 
         try:
-            check_members(args.band)
-            fit = require_fit(read_fit(args.config), f"--config {args.config}" if args.config is not None else "the default twin (no --config)")
+            check_members(args.band, "--band")
+            fit = require_fit(read_fit(args.config), f"--config {args.config}" if args.config is not None else "the default twin (no --config)", "--band")
         except (BandError, ConfigError) as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(one_line(exc)) from None
     figure = args.figure
     if figure is None and args.out is not None and importlib.util.find_spec("matplotlib") is not None:
         figure = args.out.with_suffix(".png")
@@ -117,9 +117,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 try:
                     banded = compare_band(result, fit, args.band, args.seed)
                 except BandError as exc:
-                    raise UsageError(str(exc)) from None
+                    raise UsageError(one_line(exc)) from None
     except LogError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     twin = result.twin
     if not twin.status.ok:  # rows the twin never reached would compare as zero difference
         print(
@@ -148,7 +148,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if figure is not None:
             from ..compare.figure import write_figure
 
-            write_figure(result, figure, band=banded.band if banded is not None else None)
+            write_figure(result, figure, "--figure" if args.figure is not None else "--out", band=banded.band if banded is not None else None)
         if args.rrd is not None:
             from ..compare.overlay import write_overlay
 
@@ -157,7 +157,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             from ..compare.json_report import report_dict
             from ..jsonfile import write_json
 
-            write_json(args.json, report_dict(result, banded))
+            write_json(args.json, report_dict(result, banded), "--json")
     print("\n".join(summary_lines(result)))
     if banded is not None:
         from ..compare.coverage import band_summary_lines

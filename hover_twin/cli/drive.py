@@ -10,7 +10,7 @@ from typing import Any
 from ..config import load_config
 from .. import controllers
 from ..signals import terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
+from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, one_line, positive_float, whole_number
 
 
 def register(sub) -> None:
@@ -36,7 +36,7 @@ def cmd_drive(args: argparse.Namespace) -> int:
     try:
         server = parse_address(args.server, "--server")
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     from ..realtime.client import Client, Driver, ServerSilent
     from ..realtime.server import realtime_priority
 

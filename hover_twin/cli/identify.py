@@ -12,7 +12,7 @@ from pathlib import Path
 from ..files import atomic_path, check_distinct, check_writable
 from .. import controllers
 from ..signals import interrupts_deferred, terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, positive_float
+from .common import EXIT_FAULT, EXIT_OK, UsageError, add_config, config_for_log, one_line, positive_float
 
 
 def register(sub) -> None:
@@ -86,7 +86,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     try:
         log, *others = (read_log(path) for path in args.log)
     except LogError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     if args.until is not None and args.until > log.n * log.dt + 1e-9:  # as compare --from: past the end is an error
         raise UsageError(f"--until: {args.until:g} s is past the log's end ({log.n * log.dt:g} s)")
     config, names_controller = config_for_log(args.config, log)
@@ -111,7 +111,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     try:
         keys = AUTO if auto else parse_keys(args.fit, default_keys(log))
     except FitKeyError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     if args.rrd is not None and others:
         raise UsageError("--rrd: the recording shows one log; fit several without it")
     if others and method != "closed-loop":
@@ -140,7 +140,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                 undetermined="drop", progress=progress_bar() if auto else None,
             )
         except LogError as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(one_line(exc)) from None
         except FitError as exc:
             print(f"hover-twin: error: {log.path.name}: {exc}", file=sys.stderr)
             return EXIT_FAULT
@@ -177,7 +177,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                 from ..identify import report_dict
                 from ..jsonfile import write_json
 
-                write_json(args.json, report_dict(ident))
+                write_json(args.json, report_dict(ident), "--json")
     print(report)
     print()
     if args.out is not None:

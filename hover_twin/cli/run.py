@@ -20,7 +20,7 @@ from .. import controllers
 from ..params import IDEAL_OVERRIDES, SCENARIOS, RunConfig
 from ..result import ExitStatus, SimResult
 from ..signals import terminate_as_interrupt
-from .common import EXIT_FAULT, UsageError, exit_code, add_config, finite_float, whole_number
+from .common import EXIT_FAULT, UsageError, exit_code, add_config, finite_float, one_line, whole_number
 
 
 def register(sub) -> None:
@@ -132,7 +132,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             args.connect = grpc_url(args.connect)
             check_reachable(args.connect)
         except RecordingError as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(one_line(exc)) from None
     from ..plant import DEFAULT_MODEL
     from ..plant import cached_plant
     from ..core.simulation import simulate
@@ -152,7 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             try:
                 recorder = outputs.enter_context(open_recording(config, rrd=rrd_target, spawn=args.spawn, connect=args.connect, plant=plant))
             except RecordingError as exc:
-                raise UsageError(str(exc)) from None
+                raise UsageError(one_line(exc)) from None
             observers.append(recorder)
         result = simulate(config, plant=plant, on_chunk=observers, chunk_periods=recorder.chunk_periods if recorder is not None else None)
         if recorder is not None:
@@ -162,7 +162,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             write_quarc(args.quarc_out, rig_log(result), "--quarc-out")
     if result is None:  # an output failed before the run had a result (its first write): nothing to summarise
-        print(f"hover-twin: error: {failure.error}", file=sys.stderr)
+        print(f"hover-twin: error: {one_line(failure.error)}", file=sys.stderr)
         return EXIT_FAULT
     if failure.error is not None and result.status is not ExitStatus.OUTPUT_ERROR:  # failed as the file was closed
         result.status, result.message = ExitStatus.OUTPUT_ERROR, str(failure.error)
@@ -215,16 +215,16 @@ def _run_band(args: argparse.Namespace, config: RunConfig) -> int:
     if args.csv is None or args.rrd is not None or args.spawn or args.connect is not None or args.model is not None:
         raise UsageError("--band: writes a CSV (--csv PATH) and nothing else (no --rrd, --spawn, --connect, --model)")
     try:
-        check_members(args.band)
-        fit = require_fit(read_fit(args.config), f"--config {args.config}" if args.config is not None else "the default twin (no --config)")
+        check_members(args.band, "--band")
+        fit = require_fit(read_fit(args.config), f"--config {args.config}" if args.config is not None else "the default twin (no --config)", "--band")
     except (BandError, ConfigError) as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     target = check_writable(args.csv, "--csv")
     with terminate_as_interrupt():
         try:
             nominal, b = band(config, fit, args.band)
         except BandError as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(one_line(exc)) from None
         table = np.column_stack([csv_table(nominal), band_table(b)])
         text = io.StringIO()
         text.write(",".join(CSV_COLUMNS + BAND_COLUMNS) + "\n")

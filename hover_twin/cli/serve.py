@@ -10,7 +10,7 @@ from typing import Any
 from ..config import load_config
 from ..files import check_writable
 from ..result import ExitStatus
-from .common import EXIT_FAULT, UsageError, exit_code, add_config, positive_float, whole_number
+from .common import EXIT_FAULT, UsageError, exit_code, add_config, one_line, positive_float, whole_number
 from ..files import WriteFailed, write_text
 
 
@@ -45,7 +45,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         host, port = parse_address(args.bind, "--bind")
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None
     from ..reference import start_note
 
     note = start_note(config.scenario)
@@ -63,7 +63,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             args.connect = grpc_url(args.connect)
             check_reachable(args.connect)
         except RecordingError as exc:
-            raise UsageError(str(exc)) from None
+            raise UsageError(one_line(exc)) from None
     budget_s = args.budget_ms * 1e-3 if args.budget_ms is not None else None
     if args.rt_priority is not None and args.rt_priority > 99:
         raise UsageError(f"--rt-priority: expected a whole number 1..99, got {args.rt_priority}")
@@ -96,10 +96,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 try:
                     outputs = OutputProcess(config, server.signal_names, csv=args.csv, rrd=args.rrd, spawn=args.spawn, connect=args.connect)
                 except OutputFailed as exc:
-                    print(f"hover-twin: error: {exc}", file=sys.stderr)
+                    print(f"hover-twin: error: {one_line(exc, 'csv', 'rrd')}", file=sys.stderr)
                     return EXIT_FAULT
-                except OutputRefused as exc:
-                    raise UsageError(str(exc)) from None
+                except OutputRefused as exc:  # the child's text: a recording option's
+                    raise UsageError(one_line(exc, "rrd", "spawn", "connect")) from None
             feed = RunFeed(config, server.signal_names, outputs)
             bound_host, bound_port = server.address
             print(f"{LISTENING} {bound_host}:{bound_port} (UDP), waiting for a client", file=sys.stderr, flush=True)

@@ -18,7 +18,7 @@ from .. import controllers
 from ..params import PAPER_ANGLES, PAPER_SCENARIOS, SCENARIOS
 from ..files import OutputError
 from ..signals import terminate_as_interrupt
-from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, positive_float, whole_number
+from .common import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, UsageError, add_config, one_line, positive_float, whole_number
 from ..files import Target
 
 
@@ -92,7 +92,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 from ..sweep.dask_runner import ClusterRefused
 
                 if isinstance(exc, ClusterRefused):  # unreachable, no worker, other versions: one line, exit 2
-                    raise UsageError(str(exc)) from None
+                    raise UsageError(one_line(exc)) from None
             raise
     head = f"sweep: {len(outcome.rows)} of {outcome.planned} runs"
     if outcome.resumed:
@@ -104,7 +104,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if outcome.note:
         print(f"hover-twin: note: {outcome.note}", file=sys.stderr)
     if outcome.output_error:
-        print(f"hover-twin: error: {outcome.output_error}", file=sys.stderr)
+        print(f"hover-twin: error: {one_line(outcome.output_error, 'out')}", file=sys.stderr)
         return EXIT_FAULT
     if outcome.interrupted:
         kept = args.out is not None and not Target(args.out, "--out").streamed

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import UsageError
+from .common import UsageError, one_line
 
 
 def register(sub) -> None:
@@ -20,4 +20,4 @@ def cmd_view(args: argparse.Namespace) -> int:
     try:
         return view(args.path)
     except RecordingError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(one_line(exc)) from None

@@ -82,7 +82,7 @@ def controller_warning(config: RunConfig, log: FlightLog) -> str | None:
     return (
         f"warning: the configured {config.controller.name} controller, fed the log's angles, misses its voltages by "
         f"{' / '.join(f'{v:.2f}' for v in miss)} V RMS (V1..V4): it is not the controller that ran "
-        "(set its gains, bias and limits in --config)"
+        "(set its gains, bias and limits in the config)"
     )
 
 

@@ -53,7 +53,7 @@ def draw(c: Comparison, band=None):
     return fig
 
 
-def write_figure(c: Comparison, path: Path, flag: str = "--figure", band=None) -> None:
+def write_figure(c: Comparison, path: Path, flag: str = "figure", band=None) -> None:
     import matplotlib.pyplot as plt
 
     fig = draw(c, band)

@@ -142,7 +142,7 @@ def identify_plant(
                 f"{log.path.name}: no excitation of {', '.join(bad)}: "
                 f"the 95 % interval of {result.names[worst]} is +/-{100 * rel[worst]:.3g} % of "
                 f"{'its scale' if result.parameterization.magnitudes(result.estimate)[worst] != abs(result.estimate[worst]) else 'the estimate'} "
-                f"(estimate {result.estimate[worst]:.4g}; the log does not determine it: leave it out of --fit)"
+                f"(estimate {result.estimate[worst]:.4g}; the log does not determine it: leave it out of the fit keys)"
             )
         dropped += tuple(n for n in result.names if n.split("[")[0] in gone)  # a key goes with all its components
         keys = tuple(k for k in keys if k not in gone)

@@ -137,7 +137,7 @@ def _synthetic_log(folder: Path, name: str, config, time_s: np.ndarray, desired:
 def suggest(ident: Identification, pool: tuple[Candidate, ...] | None = None) -> Prediction:
     """The best safe candidate for ``ident`` (a closed-loop fit) and what it predicts; LogError if none is safe."""
     if ident.result.method != "closed-loop":
-        raise LogError("the experiment is worked out for a closed-loop fit (a rig's log, --method closed-loop)")
+        raise LogError("the experiment is worked out for a closed-loop fit (a rig's log, method closed-loop)")
     pool = pool if pool is not None else candidates()
     config = ident.fitted
     r = ident.result
@@ -198,7 +198,7 @@ def suggest(ident: Identification, pool: tuple[Candidate, ...] | None = None) ->
     return best
 
 
-def write_reference_table(path: Path, time_s: np.ndarray, desired_deg: np.ndarray, flag: str = "--suggest") -> None:
+def write_reference_table(path: Path, time_s: np.ndarray, desired_deg: np.ndarray, flag: str = "suggest") -> None:
     rows = "\n".join(f"{t:.6g},{r:.6g},{p:.6g},{y:.6g}" for t, (r, p, y) in zip(time_s, desired_deg))
     write_text(path, ",".join(REFERENCE_COLUMNS) + "\n" + rows + "\n", flag)
 

@@ -47,6 +47,7 @@ from scipy import sparse
 from scipy.optimize import least_squares, nnls
 from scipy.stats import t as student_t
 
+from ..errors import HoverTwinError
 from ..params import PlantParams, RunConfig
 from ..plant import DEFAULT_MODEL
 from .blas import single_threaded_blas
@@ -69,7 +70,7 @@ VERBOSE = 0
 TR_OPTIONS: dict = {}
 
 
-class FitError(RuntimeError):
+class FitError(HoverTwinError, RuntimeError):
     """The fit failed (no convergence, the replay left the physical range), as one line."""
 
 

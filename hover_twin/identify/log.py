@@ -34,7 +34,7 @@ def check_sampling(log: FlightLog, config: RunConfig, min_duration_s: float) -> 
         if abs(log.dt - dt) > SAMPLE_JITTER * dt:
             raise LogError(
                 f"{name}: sampled every {log.dt:.6g} s, but rates.control_hz = {config.rates.control_hz:g} gives {dt:.6g} s "
-                "(set [rates] control_hz in --config)"
+                "(set [rates] control_hz in the config)"
             )
         k = int(np.argmax(np.abs(step - dt)))
         raise LogError(

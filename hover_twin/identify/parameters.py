@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import HoverTwinError
 from ..params import ParameterError, PlantParams
 
 DEFAULT_KEYS = ("thrust_coef", "drag_coef")
@@ -89,8 +90,10 @@ YAW_KEYS = ("drag_coef", "inertia", "thrust_gain")
 J_INV_B = "J^-1 B = diag(b l Kv^2 / J_x, b l Kv^2 / J_y, d Kv^2 / J_z)"
 
 
-class FitKeyError(ValueError):
-    """A --fit list the identification cannot do, as one line."""
+class FitKeyError(HoverTwinError, ValueError):
+    """A list of fit keys the identification cannot do, as one line (``fit keys: ...``)."""
+
+    argument = "fit keys"
 
 
 def parse_keys(text: str | None, default: tuple[str, ...] = DEFAULT_KEYS) -> tuple[str, ...]:
@@ -99,27 +102,27 @@ def parse_keys(text: str | None, default: tuple[str, ...] = DEFAULT_KEYS) -> tup
         return default
     keys = [k.strip().removeprefix("plant.") for k in text.split(",") if k.strip()]
     if not keys:
-        raise FitKeyError("--fit: expected a comma-separated list of plant keys, got nothing")
+        raise FitKeyError("fit keys: expected a comma-separated list of plant keys, got nothing")
     for key in keys:
         if key in ("voltage_const", "arm_length"):
             raise FitKeyError(
-                f"--fit: {key} enters the dynamics only through b l Kv^2 and d Kv^2 "
+                f"fit keys: {key} enters the dynamics only through b l Kv^2 and d Kv^2 "
                 f"(identifiable: {J_INV_B}); fit thrust_coef and drag_coef instead"
             )
         if key not in FITTABLE:
-            raise FitKeyError(f"--fit: unknown or unfittable key {key!r}; expected some of {', '.join(FITTABLE)}")
+            raise FitKeyError(f"fit keys: unknown or unfittable key {key!r}; expected some of {', '.join(FITTABLE)}")
     if len(set(keys)) != len(keys):
-        raise FitKeyError(f"--fit: a key is listed twice: {text}")
+        raise FitKeyError(f"fit keys: a key is listed twice: {text}")
     if "thrust_gain" in keys and "thrust_coef" in keys and "drag_coef" in keys:
         raise FitKeyError(
-            "--fit: thrust_gain with both thrust_coef and drag_coef: a common factor on the four gains is b and d "
+            "fit keys: thrust_gain with both thrust_coef and drag_coef: a common factor on the four gains is b and d "
             "together; fit thrust_gain with one of them"
         )
     if "inertia" in keys:
         for gain in ("thrust_coef", "drag_coef"):
             if gain in keys:
                 raise FitKeyError(
-                    f"--fit: inertia and {gain} cannot both be fitted: from attitude and voltages only {J_INV_B} is identifiable"
+                    f"fit keys: inertia and {gain} cannot both be fitted: from attitude and voltages only {J_INV_B} is identifiable"
                 )
     return tuple(k for k in FITTABLE if k in keys)
 

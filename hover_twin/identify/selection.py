@@ -230,7 +230,7 @@ def select(
     if len(cuts) < 2:
         raise LogError(
             f"{log.path.name}: its references switch fewer than twice {MIN_PART_S:g} s apart: "
-            "no part to hold out (name the keys with --fit)"
+            "no part to hold out (name the fit keys)"
         )
     per_candidate = 1 + len(cuts)
     others = [j for j in joints if j != config.plant.joint]

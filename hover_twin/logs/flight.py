@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import HoverTwinError
 
-class LogError(ValueError):
+
+class LogError(HoverTwinError, ValueError):
     """A log that cannot be used, as one line."""
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
+from ..errors import HoverTwinError
 from ..controllers import dispatch, make_controller
 from ..core.actuator import actuate
 from ..core.inputs import RunInputs
@@ -44,7 +45,7 @@ RECEIVE_BUFFER_BYTES = 1 << 20
 HELLO_INTERVAL_S = 0.2  # the hello is repeated this often until the first state comes
 
 
-class ServerSilent(TimeoutError):
+class ServerSilent(HoverTwinError, TimeoutError):
     """No state packet from the server within the timeout."""
 
 

@@ -33,6 +33,7 @@ import threading
 
 import numpy as np
 
+from ..errors import HoverTwinError
 from ..core.status import RunLog
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
@@ -147,11 +148,11 @@ class RunFeed:
             self.outputs.close()
 
 
-class OutputFailed(Exception):
-    """An output of the served run could not be written (the text names the flag, path and error)."""
+class OutputFailed(HoverTwinError):
+    """An output of the served run could not be written (the text names the output, path and error)."""
 
 
-class OutputRefused(ValueError):
+class OutputRefused(HoverTwinError, ValueError):
     """An output option that cannot be opened (a recording option): bad input, one line."""
 
 
@@ -284,7 +285,7 @@ def child_main(reply_fd: int) -> int:
             observers, recorder = [], None
             if csv is not None:
                 try:
-                    observers.append(outputs.enter_context(CsvSink(csv, "--csv")))
+                    observers.append(outputs.enter_context(CsvSink(csv, "csv")))
                 except WriteFailed as exc:
                     reply("failed", str(exc))
                     raise _Abandon() from None

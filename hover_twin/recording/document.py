@@ -16,7 +16,7 @@ TIMELINE = "sim_time"
 
 
 @contextlib.contextmanager
-def rrd_document(path: Path, application_id: str, name: str, blueprint, flag: str = "--rrd") -> Iterator:
+def rrd_document(path: Path, application_id: str, name: str, blueprint, flag: str = "rrd") -> Iterator:
     """A recording stream saving to a temporary name beside ``path``, its footer written and the file
     renamed into place when the block ends; nothing at ``path`` if the block raises."""
     with atomic_path(path, flag) as tmp:

@@ -20,6 +20,7 @@ from typing import Iterator
 
 import rerun as rr
 
+from ..errors import HoverTwinError
 from ..files import Target, WriteFailed
 from ..params import RunConfig
 from ..result import SimResult
@@ -34,7 +35,7 @@ SPAWN_PORT = 9876  # where ``--spawn`` starts the viewer (Rerun's default)
 SWITCH_INTERVAL_S = 0.0005  # sys.setswitchinterval while a threaded sink runs beside the simulation
 
 
-class RecordingError(ValueError):
+class RecordingError(HoverTwinError, ValueError):
     """A recording option cannot be used (bad URL, no server); one line for the user."""
 
 
@@ -54,34 +55,34 @@ def rerun_binary() -> str | None:
 
 
 def grpc_url(text: str | None) -> str:
-    """A gRPC proxy URL from ``--connect``'s argument: none = the default, a port = on 127.0.0.1."""
+    """A gRPC proxy URL from ``connect``: none = the default, a port = on 127.0.0.1."""
     if text is None or text == "":
         return DEFAULT_GRPC_URL
     if text.isdigit():
         port = int(text)
         if not 0 < port < 65536:
-            raise RecordingError(f"--connect: port out of range: {text}")
+            raise RecordingError(f"connect: port out of range: {text}", argument="connect")
         return f"rerun+http://127.0.0.1:{port}/proxy"
     try:
         rr.GrpcSink(text)
     except Exception as exc:
-        raise RecordingError(f"--connect: {str(exc).splitlines()[0]}") from None
+        raise RecordingError(f"connect: {str(exc).splitlines()[0]}", argument="connect") from exc
     return text
 
 
-def check_reachable(url: str, timeout_s: float = 2.0, flag: str = "--connect") -> None:
+def check_reachable(url: str, timeout_s: float = 2.0, flag: str = "connect") -> None:
     """Fail before simulating if nothing listens at the URL's host and port."""
     parsed = urllib.parse.urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "https://", 1))
     host = parsed.hostname or "127.0.0.1"
     try:
         port = parsed.port or (443 if parsed.scheme == "https" else 80)
     except ValueError:
-        raise RecordingError(f"{flag}: bad port in {url}") from None
+        raise RecordingError(f"{flag}: bad port in {url}", argument=flag) from None
     try:
         with socket.create_connection((host, port), timeout=timeout_s):
             pass
     except OSError as exc:
-        raise RecordingError(f"{flag}: no Rerun server at {url} ({exc.strerror or exc})") from None
+        raise RecordingError(f"{flag}: no Rerun server at {url} ({exc.strerror or exc})", argument=flag) from exc
 
 
 def spawn_viewer(rec: rr.RecordingStream, port: int | None = None) -> str:
@@ -91,12 +92,12 @@ def spawn_viewer(rec: rr.RecordingStream, port: int | None = None) -> str:
     try:
         rr.spawn(port=port, connect=False, executable_path=rerun_binary(), recording=rec)
     except Exception as exc:
-        raise RecordingError(f"--spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise RecordingError(f"spawn: cannot start the viewer: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", argument="spawn") from exc
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     try:  # rr.spawn waits for the port a few seconds and only warns: a viewer without a display dies
-        check_reachable(url, timeout_s=1.0, flag="--spawn")
+        check_reachable(url, timeout_s=1.0, flag="spawn")
     except RecordingError:
-        raise RecordingError(f"--spawn: the viewer did not start listening on port {port} (no display?)") from None
+        raise RecordingError(f"spawn: the viewer did not start listening on port {port} (no display?)", argument="spawn") from None
     return url
 
 
@@ -128,9 +129,9 @@ def open_recording(
     ``threaded``: send from a worker thread (default: :func:`~.sink.threaded_by_default`).
     ``timing``: the blueprint has the real-time server's Timing tab.
     """
-    target = rrd if isinstance(rrd, Target) else (Target(rrd, "--rrd") if rrd is not None else None)
+    target = rrd if isinstance(rrd, Target) else (Target(rrd, "rrd") if rrd is not None else None)
     if target is not None and target.stdout:
-        raise RecordingError("--rrd: a recording cannot go to standard output; give a path, a FIFO or a device")
+        raise RecordingError(f"{target.flag}: a recording cannot go to standard output; give a path, a FIFO or a device", argument=target.flag)
     output = RrdOutput(target) if target is not None else None
     rec = sink = None
     previous_switch = None

@@ -116,15 +116,15 @@ def run_sweep(
     specs = plan(request)
     hash_ = specs[0].plan_hash if specs else ""
     done: list[dict] = []
-    target = check_writable(out, "--out") if out is not None else None
+    target = check_writable(out, "out") if out is not None else None
     stream = None
     streamed = target is not None and target.streamed
     fmt = ("csv" if streamed else output_format(out)) if out is not None else None
     if streamed:
         if str(out).lower().endswith(".parquet"):
-            raise OutputError(f"--out: {out} is a pipe or a device: it takes CSV rows, not Parquet")
+            raise OutputError(f"out: {out} is a pipe or a device: it takes CSV rows, not Parquet", argument="out")
         if resume:
-            raise OutputError(f"--resume: {out} is a pipe or a device; resume needs a file")
+            raise OutputError(f"resume: {out} is a pipe or a device; resume needs a file", argument="resume")
         fmt = "csv"
     elif out is not None:
         out = Path(out)
@@ -135,11 +135,11 @@ def run_sweep(
                 existing = read_rows(source, vary)
                 foreign = {r["plan_hash"] for r in existing} - {hash_}
                 if foreign:
-                    raise OutputError(f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario, --controller or --vary differ)")
+                    raise OutputError(f"resume: {source} was written by a different sweep (config, [sweep], ics, angles, scenarios, controllers or vary differ)", argument="resume")
                 by_run = {r["run"]: r for r in existing}
                 done = [by_run[i] for i in sorted(by_run) if i < len(specs)]
         elif part.exists():
-            raise OutputError(f"--out: {part} holds an interrupted sweep: continue it with --resume or delete it")
+            raise OutputError(f"out: {part} holds an interrupted sweep: resume it or delete it", argument="out")
     done_ids = {r["run"] for r in done}
     todo = [s for s in specs if s.index not in done_ids]
     rows = list(done)

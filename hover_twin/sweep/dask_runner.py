@@ -47,6 +47,7 @@ import numpy
 
 import hover_twin  # its __version__ read at each call
 
+from ..errors import HoverTwinError
 from .. import plant
 from .plan import RunSpec
 from .runner import Progress, _units, run_unit
@@ -62,7 +63,7 @@ UNITS_PER_WORKER = 4  # load balance and work lost with a worker, against per-un
 VERSIONED = ("hover_twin", "mujoco", "numba", "numpy")  # another version of one of these: refused
 
 
-class ClusterError(Exception):
+class ClusterError(HoverTwinError):
     """The cluster could not run the sweep; ``status`` names the case."""
 
     status = "cluster error"
@@ -72,6 +73,7 @@ class ClusterRefused(ClusterError):
     """Bad input: the scheduler unreachable, no worker, or a worker that would not give the same rows."""
 
     status = "error"
+    argument = "scheduler"
 
 
 class VersionRefused(ClusterRefused):
@@ -144,7 +146,7 @@ def mismatch(worker: str, theirs: dict, mine: dict) -> str:
         diff.append("cpu")
     there = ", ".join(f"{k} {theirs.get(k, 'missing')}" for k in diff)
     here = ", ".join(f"{k} {mine.get(k)}" for k in diff)
-    return f"--scheduler: worker {worker} runs {there}, this machine {here}: refused (rows would differ; install the same versions)"
+    return f"scheduler: worker {worker} runs {there}, this machine {here}: refused (rows would differ; install the same versions)"
 
 
 def mixed_cpus(reports: dict[str, dict], mine: dict) -> str:
@@ -240,7 +242,7 @@ class DaskSweep:
         for worker, theirs in sorted(reports.items()):
             if isinstance(theirs, BaseException):
                 raise VersionRefused(
-                    f"--scheduler: worker {worker} cannot report its versions (is hover_twin installed there?): {_one_line(theirs)}"
+                    f"scheduler: worker {worker} cannot report its versions (is hover_twin installed there?): {_one_line(theirs)}"
                 )
             refused = mismatch(worker, theirs, self.versions)
             if refused:
@@ -367,7 +369,7 @@ def check_address(address: str) -> str:
             if not host or not 0 < int(port) < 65536:
                 raise ValueError("needs a host and a port in 1..65535")
     except (ValueError, TypeError) as exc:
-        raise ClusterRefused(f"--scheduler: expected tcp://HOST:PORT, got {address!r} ({str(exc).splitlines()[0]})") from None
+        raise ClusterRefused(f"scheduler: expected tcp://HOST:PORT, got {address!r} ({str(exc).splitlines()[0]})") from None
     return address.strip()
 
 
@@ -399,11 +401,11 @@ def probe(address: str, timeout: float) -> dict:
 
 def connect(address: str, *, timeout: float = CONNECT_TIMEOUT_S, worker_wait: float = WORKER_WAIT_S) -> DaskSweep:
     """A client of the scheduler at ``address`` with at least one worker, every worker checked to run
-    our versions; ClusterRefused (one line, starting ``--scheduler:``) otherwise."""
+    our versions; ClusterRefused (one line, starting ``scheduler:``) otherwise."""
     try:
         import distributed
     except ImportError:
-        raise ClusterRefused("--scheduler: needs Dask distributed: pip install 'hover-twin[distributed]'") from None
+        raise ClusterRefused("scheduler: needs Dask distributed: pip install 'hover-twin[distributed]'") from None
 
     address = check_address(address)
     mine = versions()
@@ -411,14 +413,14 @@ def connect(address: str, *, timeout: float = CONNECT_TIMEOUT_S, worker_wait: fl
         probe(address, timeout)
         client = distributed.Client(address, timeout=timeout, set_as_default=False)
     except Exception as exc:
-        raise ClusterRefused(f"--scheduler: cannot reach {address}: {_one_line(exc)}") from None
+        raise ClusterRefused(f"scheduler: cannot reach {address}: {_one_line(exc)}") from None
     cluster = DaskSweep(client, address, mine)
     try:
         try:
             client.wait_for_workers(1, timeout=worker_wait)
         except (TimeoutError, asyncio.TimeoutError):
             raise ClusterRefused(
-                f"--scheduler: no worker at {address} after {worker_wait:g} s (start some: dask worker {address})"
+                f"scheduler: no worker at {address} after {worker_wait:g} s (start some: dask worker {address})"
             ) from None
         cluster.check_workers()
     except BaseException:

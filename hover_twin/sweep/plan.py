@@ -65,13 +65,13 @@ def initial_conditions(mode: str, angles: Sequence[float]) -> list[tuple[float, 
         return [(a, a, a) for a in angles]
     if mode == "grid":
         return [(r, p, y) for r in angles for p in angles for y in angles]
-    raise ConfigError(f"--ics: expected one of {', '.join(ICS_MODES)}, got {mode!r}")
+    raise ConfigError(f"ics: expected one of {', '.join(ICS_MODES)}, got {mode!r}", argument="ics")
 
 
 def _scenario(base: ScenarioParams, name: str, initial: tuple[float, float, float]) -> ScenarioParams:
     if name == "custom":
         if base.name != "custom":
-            raise ConfigError('--scenario custom: needs scenario.name = "custom" in the config (track_axis, step_deg)')
+            raise ConfigError('scenarios: custom needs scenario.name = "custom" in the config (track_axis, step_deg)', argument="scenarios")
         return dataclasses.replace(base, initial_euler_deg=initial)
     common = dict(duration=base.duration, amplitude_deg=base.amplitude_deg, frequency=base.frequency)
     return ScenarioParams.preset(name, initial_euler_deg=initial, **common)

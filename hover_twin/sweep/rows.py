@@ -124,7 +124,7 @@ def output_format(path: Path | str) -> str:
         path = path.with_suffix("")
     suffix = path.suffix.lower()
     if suffix not in (".parquet", ".csv"):
-        raise OutputError(f"--out: expected a .parquet or .csv path, got {path}")
+        raise OutputError(f"out: expected a .parquet or .csv path, got {path}", argument="out")
     return suffix[1:]
 
 
@@ -144,7 +144,7 @@ def csv_bytes(rows: list[dict], vary: tuple[Axis, ...] = (), header: bool = True
     return buffer.getvalue()
 
 
-def write_rows(rows: list[dict], path: Path, fmt: str, vary: tuple[Axis, ...] = (), flag: str = "--out") -> None:
+def write_rows(rows: list[dict], path: Path, fmt: str, vary: tuple[Axis, ...] = (), flag: str = "out") -> None:
     """All rows, sorted by run, to ``path`` atomically (temporary name, then rename); a failed
     write raises :class:`~hover_twin.files.WriteFailed` and leaves what was at the path."""
     import pyarrow as pa
@@ -176,11 +176,11 @@ def read_rows(path: Path, vary: tuple[Axis, ...] = ()) -> list[dict]:
             opts = pcsv.ConvertOptions(column_types={f.name: f.type for f in schema}, strings_can_be_null=False)
             table = pcsv.read_csv(path, convert_options=opts)
     except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
-        raise OutputError(f"--resume: cannot read {path}: {str(exc).splitlines()[0]}") from None
+        raise OutputError(f"resume: cannot read {path}: {str(exc).splitlines()[0]}", argument="resume") from exc
     names = schema.names
     missing = [n for n in names if n not in table.column_names]
     if missing:
-        raise OutputError(f"--resume: {path} is not a sweep output (missing columns {', '.join(missing[:3])})")
+        raise OutputError(f"resume: {path} is not a sweep output (missing columns {', '.join(missing[:3])})", argument="resume")
     rows = table.select(names).to_pylist()
     for r in rows:  # CSV reads nan as null
         for k, v in r.items():

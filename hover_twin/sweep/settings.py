@@ -65,7 +65,7 @@ def parse_angles(text: str) -> tuple[float, ...]:
             if not all(math.isfinite(v) for v in values):
                 raise ValueError
     except ValueError:
-        raise ConfigError(f"--angles: expected START:STOP:STEP (STEP > 0, STOP >= START) or A,B,C in degrees, got {text!r}") from None
+        raise ConfigError(f"angles: expected START:STOP:STEP (STEP > 0, STOP >= START) or A,B,C in degrees, got {text!r}", argument="angles") from None
     if not values:
-        raise ConfigError(f"--angles: no angles in {text!r}")
+        raise ConfigError(f"angles: no angles in {text!r}", argument="angles")
     return values

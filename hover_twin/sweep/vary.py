@@ -37,10 +37,10 @@ class Axis:
 def _kind(key: str) -> Any:
     table, _, field = key.partition(".")
     if table not in TABLES or not field:
-        raise ConfigError(f"--vary: expected KEY=VALUES with KEY as table.field of the config ({', '.join(TABLES)}), got {key!r}")
+        raise ConfigError(f"vary: expected KEY=VALUES with KEY as table.field of the config ({', '.join(TABLES)}), got {key!r}", argument="vary")
     types_ = field_types(TABLES[table])
     if field not in types_:
-        raise ConfigError(f"--vary: unknown key {key}; [{table}] has {', '.join(sorted(types_))}")
+        raise ConfigError(f"vary: unknown key {key}; [{table}] has {', '.join(sorted(types_))}", argument="vary")
     return types_[field]
 
 
@@ -69,7 +69,7 @@ def parse_vary(text: str) -> Axis:
     key, sep, values_text = text.partition("=")
     key, values_text = key.strip(), values_text.strip()
     if not sep or not values_text:
-        raise ConfigError(f"--vary: expected KEY=VALUES, got {text!r}")
+        raise ConfigError(f"vary: expected KEY=VALUES, got {text!r}", argument="vary")
     kind = _kind(key)
     vector = typing.get_origin(kind) is tuple
     try:
@@ -84,10 +84,13 @@ def parse_vary(text: str) -> Axis:
             raw = [_toml_value(item.strip(), kind) for item in values_text.split(",")]
     except ValueError:
         form = "a TOML array of lists, e.g. [[0, 0, 0.1], [0, 0, 0.2]]" if vector else "A,B,C, START:STOP:STEP or a TOML array"
-        raise ConfigError(f"--vary {key}: expected {form}, got {values_text!r}") from None
+        raise ConfigError(f"vary {key}: expected {form}, got {values_text!r}", argument="vary") from None
     if not isinstance(raw, list) or not raw:
-        raise ConfigError(f"--vary {key}: no values in {values_text!r}")
-    values = tuple(check_value(f"--vary {key}", kind, v) for v in raw)
+        raise ConfigError(f"vary {key}: no values in {values_text!r}", argument="vary")
+    try:
+        values = tuple(check_value(f"vary {key}", kind, v) for v in raw)
+    except ConfigError as exc:  # its text starts with "vary KEY"
+        raise ConfigError(str(exc), argument="vary") from None
     return Axis(key, tuple(dict.fromkeys(values)))
 
 
@@ -102,7 +105,7 @@ def apply(config: RunConfig, assignments: tuple[tuple[str, Any], ...]) -> RunCon
     try:
         return dataclasses.replace(config, **{t: dataclasses.replace(getattr(config, t), **f) for t, f in parts.items()})
     except ParameterError as exc:
-        raise ConfigError(f"--vary: {exc}") from None
+        raise ConfigError(f"vary: {exc}", argument="vary") from None
 
 
 def columns(axes: tuple[Axis, ...]) -> list[tuple[str, str, Callable]]:
