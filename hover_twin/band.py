@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from .errors import HoverTwinError
 from . import quat
 from .core.batch import run_batch
+from .errors import HoverTwinError
 from .fit_table import FitTable
 from .identify.parameters import FITTABLE, Parameterization, prior_range
 from .params import ParameterError, PlantParams, RunConfig

@@ -16,8 +16,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import HoverTwinError
 from .config import read_toml
+from .errors import HoverTwinError
 from .params import PlantParams
 
 FIELDS = ("method", "log", "level", "dof", "names", "estimate", "covariance", "residual_rms_deg", "undetermined", "priors")

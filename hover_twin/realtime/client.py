@@ -20,11 +20,11 @@ import numpy as np
 from .. import _jit  # noqa: F401  (numba's cache folder, before any cached function)
 from numba import njit
 
-from ..errors import HoverTwinError
 from ..controllers import dispatch, make_controller
 from ..core.actuator import actuate
 from ..core.inputs import RunInputs
 from ..core.sensor import initial_measurement, rebuild
+from ..errors import HoverTwinError
 from ..params import RunConfig
 from .packets import (
     COMMAND,

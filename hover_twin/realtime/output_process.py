@@ -33,8 +33,8 @@ import threading
 
 import numpy as np
 
-from ..errors import HoverTwinError
 from ..core.status import RunLog
+from ..errors import HoverTwinError
 from ..metrics import MetricsAccumulator
 from ..params import RunConfig
 from ..result import COL_SAT_MASK, N_STATE_COLS, ExitStatus, SimResult

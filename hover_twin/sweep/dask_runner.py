@@ -47,8 +47,8 @@ import numpy
 
 import hover_twin  # its __version__ read at each call
 
-from ..errors import HoverTwinError
 from .. import plant
+from ..errors import HoverTwinError
 from .plan import RunSpec
 from .runner import Progress, _units, run_unit
 
