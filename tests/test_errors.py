@@ -43,6 +43,7 @@ BUILTIN_BASES = {
     "hover_twin.band.BandError": ValueError,
     "hover_twin.recording.transport.RecordingError": ValueError,
     "hover_twin.realtime.output_process.OutputRefused": ValueError,
+    "hover_twin.realtime.packets.AddressError": ValueError,
     "hover_twin.files.OutputError": OSError,
     "hover_twin.files.WriteFailed": OSError,
     "hover_twin.realtime.client.ServerSilent": TimeoutError,
@@ -179,6 +180,12 @@ def test_a_python_caller_catches_a_bad_config_model_log_and_keys(tmp_path):
 
     with pytest.raises(HoverTwinError, match="^fit keys: unknown or unfittable key 'mass'") as err:
         hover_twin.identify.parse_keys("mass")
+    assert isinstance(err.value, ValueError)
+
+    from hover_twin.realtime.packets import parse_address
+
+    with pytest.raises(HoverTwinError, match="^server: expected a port 0..65535") as err:
+        parse_address("localhost:99999", "server")
     assert isinstance(err.value, ValueError)
 
     with pytest.raises(HoverTwinError, match=r"^out: expected a \.parquet or \.csv path") as err:

@@ -19,6 +19,7 @@ import time
 from typing import NamedTuple
 
 from ..core.sensor import encoder_resolution
+from ..errors import HoverTwinError
 
 STATE = struct.Struct("<4sIdiiiI")
 COMMAND = struct.Struct("<4sIdddd")
@@ -107,27 +108,31 @@ def announced_port(proc, timeout_s: float = 120.0) -> int:
     raise RuntimeError(f"hover-twin serve announced no port within {timeout_s:g} s; its last line: {line!r}")
 
 
+class AddressError(HoverTwinError, ValueError):
+    """An address that is not ``HOST:PORT``, as one line starting with the name it was given as."""
+
+
 def parse_address(text: str, flag: str, default_host: str = DEFAULT_HOST, default_port: int = DEFAULT_PORT) -> tuple[str, int]:
-    """``HOST:PORT``, ``HOST`` or ``:PORT`` (``[v6]:PORT`` for IPv6) as (host, port); ValueError with one line."""
+    """``HOST:PORT``, ``HOST`` or ``:PORT`` (``[v6]:PORT`` for IPv6) as (host, port); AddressError (a ValueError) with one line."""
     text = text.strip()
     if not text:  # an empty value (a variable that was not set) is no address; the default is the flag left out
-        raise ValueError(f"{flag}: expected HOST:PORT, got an empty address")
+        raise AddressError(f"{flag}: expected HOST:PORT, got an empty address", argument=flag)
     host, port_text = text, ""
     if text.startswith("["):
         end = text.find("]")
         if end < 0:
-            raise ValueError(f"{flag}: expected HOST:PORT, got {text!r}")
+            raise AddressError(f"{flag}: expected HOST:PORT, got {text!r}", argument=flag)
         host, rest = text[1:end], text[end + 1 :]
         if rest and not rest.startswith(":"):
-            raise ValueError(f"{flag}: expected HOST:PORT, got {text!r}")
+            raise AddressError(f"{flag}: expected HOST:PORT, got {text!r}", argument=flag)
         port_text = rest[1:]
     elif text.count(":") == 1:
         host, port_text = text.split(":")
     elif text.count(":") > 1:
-        raise ValueError(f"{flag}: expected HOST:PORT (an IPv6 address in brackets), got {text!r}")
+        raise AddressError(f"{flag}: expected HOST:PORT (an IPv6 address in brackets), got {text!r}", argument=flag)
     host = host or default_host
     if port_text == "":
         return host, default_port
     if not port_text.isdigit() or not 0 <= int(port_text) < 65536:
-        raise ValueError(f"{flag}: expected a port 0..65535, got {port_text!r}")
+        raise AddressError(f"{flag}: expected a port 0..65535, got {port_text!r}", argument=flag)
     return host, int(port_text)
