@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import math
 
+from .errors import HoverTwinError
 
-class ParameterError(ValueError):
+
+class ParameterError(HoverTwinError, ValueError):
     """A parameter has a value the twin cannot use; ``key`` names it as in the config file."""
 
     def __init__(self, key: str, message: str):

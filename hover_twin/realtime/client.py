@@ -24,6 +24,7 @@ from ..controllers import dispatch, make_controller
 from ..core.actuator import actuate
 from ..core.inputs import RunInputs
 from ..core.sensor import initial_measurement, rebuild
+from ..errors import HoverTwinError
 from ..params import RunConfig
 from .packets import (
     COMMAND,
@@ -44,7 +45,7 @@ RECEIVE_BUFFER_BYTES = 1 << 20
 HELLO_INTERVAL_S = 0.2  # the hello is repeated this often until the first state comes
 
 
-class ServerSilent(TimeoutError):
+class ServerSilent(HoverTwinError, TimeoutError):
     """No state packet from the server within the timeout."""
 
 
