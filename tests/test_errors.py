@@ -36,7 +36,7 @@ NOT_UNDER_THE_ROOT = {
 # the built-in each error keeps deriving from, so that a caller's `except ValueError` (etc.) still catches it
 BUILTIN_BASES = {
     "hover_twin.config.ConfigError": ValueError,
-    "hover_twin.params.ParameterError": ValueError,
+    "hover_twin.param_checks.ParameterError": ValueError,
     "hover_twin.logs.flight.LogError": ValueError,
     "hover_twin.identify.parameters.FitKeyError": ValueError,
     "hover_twin.fit_table.FitTableError": ValueError,
@@ -92,7 +92,7 @@ FLAG = re.compile(r"(?<![\w-])--[a-z][\w-]*")
 COMMAND_LINE = re.compile(r"\b(hover-twin|rerun) ")
 STATED = {
     # identify's printed report (not an error) says which command prints the same figures
-    ("hover_twin/identify/identification.py", "the paper's gain condition (43) with the identified plant (as check-gains --no-sweep):"),
+    ("hover_twin/controllers/paper_params.py", "the paper's gain condition (43) with the identified plant (as check-gains --no-sweep):"),
 }
 
 
