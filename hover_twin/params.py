@@ -317,6 +317,11 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class RateParams:
+    """The ``[rates]`` table, and the one place the run's numbers of periods and steps are worked out
+    from them: every count of control periods, physics steps per period and period length in the
+    package is one of the properties or methods below (a test scans for arithmetic on the rates
+    elsewhere)."""
+
     physics_hz: float = 1000.0
     control_hz: float = 500.0
 
@@ -332,16 +337,41 @@ class RateParams:
 
     @property
     def physics_dt(self) -> float:
+        """s per physics step (MuJoCo's timestep)."""
         return 1.0 / self.physics_hz
 
     @property
     def control_dt(self) -> float:
+        """s per control period."""
         return 1.0 / self.control_hz
 
     @property
     def substeps(self) -> int:
         """Physics steps per control period."""
         return int(round(self.physics_hz / self.control_hz))
+
+    def period_count(self, duration_s: float) -> float:
+        """``duration_s`` in control periods, not rounded."""
+        return duration_s * self.control_hz
+
+    def periods(self, duration_s: float) -> int:
+        """The whole number of control periods nearest to ``duration_s``."""
+        return int(round(self.period_count(duration_s)))
+
+    def duration_s(self, periods):
+        """How long ``periods`` control periods last, s (a number or an array). A run's clock is
+        ``k * control_dt`` instead, which can differ from this in the last bit."""
+        return periods / self.control_hz
+
+    @property
+    def periods_per_second(self) -> int:
+        """One second of control periods (at least one): the chunk in which the drivers draw a run's
+        inputs and hand over its rows."""
+        return max(1, self.periods(1.0))
+
+    def first_period_at(self, time_s: float) -> int:
+        """The first control period that starts at or after ``time_s`` (within 1e-9 of a period)."""
+        return math.ceil(self.period_count(time_s) - 1e-9)
 
 
 SCENARIO_PRESETS: dict[str, dict] = {
@@ -593,7 +623,7 @@ class RunConfig:
                 f"{self.plant.thrust_deadzone_V:g} V is not below actuator.max_voltage = {self.actuator.max_voltage:g} V "
                 "(no motor would turn)",
             )
-        duration_periods = self.scenario.duration * self.rates.control_hz
+        duration_periods = self.rates.period_count(self.scenario.duration)
         if duration_periods < 1 - 1e-9:
             raise ParameterError("scenario.duration", f"shorter than one control period ({self.rates.control_dt:g} s)")
         if abs(duration_periods - round(duration_periods)) > 1e-6 * max(1.0, duration_periods):
@@ -609,7 +639,7 @@ class RunConfig:
 
     @property
     def n_periods(self) -> int:
-        return int(round(self.scenario.duration * self.rates.control_hz))
+        return self.rates.periods(self.scenario.duration)
 
     def ideal(self) -> "RunConfig":
         """The paper's idealised plant: no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit."""

@@ -101,7 +101,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     try:
         check_sampling(log, config, 0.0)
         for horizon in args.horizons or ():  # as --from: a horizon past the log's end is an error, not a "-" in the report
-            lead, length = window_periods(horizon, config.rates.control_hz)
+            lead, length = window_periods(horizon, config.rates)
             if log.n - lead < length:
                 raise UsageError(
                     f"--horizons: {horizon:g} s is longer than the log after its {lead * log.dt:g} s lead-in "

@@ -25,7 +25,7 @@ def replay_config(base: RunConfig, log: FlightLog, controller: str | None = None
     """``base`` on the log's references (scenario file), from its first measured attitude, for its length."""
     if log.desired_deg is None:
         raise LogError(f"{log.path.name}: no desired angles (roll/pitch/yaw_des_deg): nothing to replay in closed loop")
-    periods = int(round(log.n * log.dt * base.rates.control_hz))
+    periods = base.rates.periods(log.n * log.dt)
     scenario = ScenarioParams.preset(
         "file",
         reference=str(log.path),

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..logs import FlightLog
-from ..params import RunConfig
+from ..params import RateParams, RunConfig
 from ..plant import DEFAULT_MODEL
 
 DEFAULT_HORIZONS_S = (0.1, 0.5, 2.0)
@@ -32,21 +32,21 @@ class Prediction:
     faulted: int  # windows whose replay left the physical range (their rows after it not counted)
 
 
-def window_periods(horizon_s: float, control_hz: float) -> tuple[int, int]:
+def window_periods(horizon_s: float, rates: RateParams) -> tuple[int, int]:
     """(the lead-in, one window) of a horizon, in control periods."""
-    return int(round(LEAD_IN_S * control_hz)), max(1, int(round(horizon_s * control_hz)))
+    return rates.periods(LEAD_IN_S), max(1, rates.periods(horizon_s))
 
 
 def predict(log: FlightLog, config: RunConfig, horizon_s: float, *, from_s: float = 0.0, model_path=DEFAULT_MODEL) -> Prediction:
     from ..identify.rollout import Windows
 
-    lead, length = window_periods(horizon_s, config.rates.control_hz)
+    lead, length = window_periods(horizon_s, config.rates)
     w = Windows(log, config, length, model_path, lead_in=lead)
     if w.count == 0:
         nan = np.full(3, np.nan)
         return Prediction(horizon_s, 0, nan, nan, 0, nan, nan, 0)
     err = w.residual_deg(config.plant, w.initial_guess())  # (W, L, 3), NaN after a fault
-    held = w.starts / config.rates.control_hz >= from_s - 1e-9
+    held = config.rates.duration_s(w.starts) >= from_s - 1e-9
 
     def stats(e):
         flat = e.reshape(-1, 3)

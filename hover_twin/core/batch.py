@@ -133,7 +133,7 @@ class BatchRun:
 
     def _run(self, progress: ProgressFn | None, stop=None) -> None:
         dt = self.rates.control_dt
-        chunk = max(1, int(round(self.rates.control_hz)))
+        chunk = self.rates.periods_per_second
         active = np.ones(self.nsim, dtype=np.bool_)
         done = np.zeros(self.nsim, dtype=np.int64)
         k0 = 0

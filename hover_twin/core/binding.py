@@ -48,7 +48,7 @@ def run_params(config: RunConfig) -> np.ndarray:
     out[loop.R_MOTOR] = f.motor - 1 if active else -1
     out[loop.R_EFFICIENCY] = f.motor_efficiency
     # the first period at or after motor_fault_time: exact to the control period
-    out[loop.R_FAULT_PERIOD] = math.ceil(f.motor_fault_time * c.rates.control_hz - 1e-9)
+    out[loop.R_FAULT_PERIOD] = c.rates.first_period_at(f.motor_fault_time)
     out[loop.R_DELAY] = f.sensor_delay_periods
     out[loop.R_DROPOUT] = f.encoder_dropout_probability
     out[loop.R_DEADZONE] = c.plant.thrust_deadzone_V

@@ -79,7 +79,7 @@ class ClosedLoop:
             self.observers = (on_chunk,)
         else:
             self.observers = tuple(on_chunk)
-        self.chunk = chunk_periods if chunk_periods else max(1, int(round(config.rates.control_hz)))
+        self.chunk = chunk_periods if chunk_periods else config.rates.periods_per_second
         self.names = tuple(controller.signal_names)
         self.n = config.n_periods
         self.keep = keep_history if keep_history is not None else self.n <= KEEP_HISTORY_MAX_PERIODS

@@ -54,7 +54,7 @@ def scheduled_events(config) -> list[tuple[float, str]]:
     f, d, dt = config.faults, config.disturbance, config.rates.control_dt
     events: list[tuple[float, str]] = []
     if f.motor and f.motor_efficiency != 1.0:
-        start = math.ceil(f.motor_fault_time * config.rates.control_hz - 1e-9) * dt
+        start = config.rates.first_period_at(f.motor_fault_time) * dt
         events.append((start, f"fault: motor {f.motor} at {100 * f.motor_efficiency:g} % thrust and drag torque"))
     if f.sensor_delay_periods:
         events.append((0.0, f"fault: measurements {f.sensor_delay_periods} control periods ({1000 * f.sensor_delay_periods * dt:g} ms) late"))

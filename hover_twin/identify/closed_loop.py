@@ -89,7 +89,7 @@ class ClosedLoopProblem:
         self.log = log
         self.p = parameterization
         self.config = replay_config(config, log)
-        periods = int(round(min(fit_s, log.n * log.dt) * config.rates.control_hz))
+        periods = config.rates.periods(min(fit_s, log.n * log.dt))
         if fitted is not None:  # the periods whose residuals count: the replay runs to the last of them
             fitted = np.asarray(fitted, dtype=bool)[:periods]
             periods = int(np.flatnonzero(fitted)[-1]) + 1 if fitted.any() else 0
@@ -258,7 +258,7 @@ def fit_closed_loop(
     if not np.isfinite(jac).all():
         bad = [n for n, ok in zip(p.names, np.isfinite(jac).all(axis=0)) if not ok]
         raise FitError(f"the closed loop's slopes in {', '.join(bad)} are not finite at the optimum (their steps left the physical range)")
-    block = max(1, int(round(CLUSTER_S * config.rates.control_hz)))
+    block = max(1, config.rates.periods(CLUSTER_S))
     counted = np.repeat(problem.weight > 0, 3)  # held-out periods carry no information on the keys
     std_classic, std_cluster, corr, blocks = cluster_intervals(jac[counted], r[counted], block)
     scales = p.scales()

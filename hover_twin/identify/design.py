@@ -167,7 +167,7 @@ def suggest(ident: Identification, pool: tuple[Candidate, ...] | None = None) ->
         today_hw[i] = r.half_width[list(r.names).index(n)]
     magnitude = p.magnitudes(x * scales)
     dt = config.rates.control_dt
-    block = max(1, int(round(CLUSTER_S * config.rates.control_hz)))
+    block = max(1, config.rates.periods(CLUSTER_S))
     best: Prediction | None = None
     with tempfile.TemporaryDirectory() as tmp:
         for cand in pool:

@@ -47,7 +47,7 @@ from scipy import sparse
 from scipy.optimize import least_squares, nnls
 from scipy.stats import t as student_t
 
-from ..params import PlantParams, RunConfig
+from ..params import PlantParams, RateParams, RunConfig
 from ..plant import DEFAULT_MODEL
 from .blas import single_threaded_blas
 from ..logs import FlightLog
@@ -122,11 +122,11 @@ class FitResult(FittedKeys):
         return np.degrees(self.windows.angles_rad(self.plant, self.local)).reshape(-1, 3)
 
 
-def window_lengths(n: int, control_hz: float, window_s: float, short_window_s: float) -> tuple[int, int, int]:
+def window_lengths(n: int, rates: RateParams, window_s: float, short_window_s: float) -> tuple[int, int, int]:
     """Periods of the lead-in, a short and a long window: the long windows (about ``window_s``, a whole
     number m of short ones) tile the log after the lead-in but for fewer than m W periods."""
-    lead = round(LEAD_IN_S * control_hz)
-    target = max(1, round(window_s * control_hz))
+    lead = rates.periods(LEAD_IN_S)
+    target = max(1, rates.periods(window_s))
     m = max(1, round(window_s / min(short_window_s, window_s)))
     count = max(1, round((n - lead) / target))
     long = max(m, (n - lead) // count // m * m)
@@ -243,7 +243,7 @@ def _fit(
     model_path=DEFAULT_MODEL,
 ) -> FitResult:
     start = time.perf_counter()
-    lead, short, long = window_lengths(log.n, config.rates.control_hz, window_s, short_window_s)
+    lead, short, long = window_lengths(log.n, config.rates, window_s, short_window_s)
     p = Parameterization(config.plant, keys)
     g0 = np.clip(p.initial(), *p.bounds())
 
@@ -291,7 +291,7 @@ def _fit(
         rms_deg=float(np.sqrt(np.mean(plain**2))),
         rms_axis_deg=np.sqrt(np.mean(plain**2, axis=0)),
         rms_base_deg=rms_base,
-        short_window_s=short / config.rates.control_hz,
+        short_window_s=config.rates.duration_s(short),
         noise_model=model,
         local=local,
         windows=win2,

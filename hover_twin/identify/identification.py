@@ -112,7 +112,7 @@ def format_report(ident: Identification) -> str:
             "closed loop",
             (
                 f"the {base.controller.name} controller on the log's references from its first attitude, "
-                f"{r.fit_s:g} s ({round(r.fit_s * base.rates.control_hz)} periods)"
+                f"{r.fit_s:g} s ({base.rates.periods(r.fit_s)} periods)"
             ),
         )
     else:

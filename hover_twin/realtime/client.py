@@ -183,7 +183,7 @@ class Driver:
         self.u, self.voltage_V = np.zeros(3), np.zeros(4)
         self.command_V = np.zeros(4)  # what is sent: the voltages before the V_max limit
         self.counts = np.zeros(3, dtype=np.int64)
-        self.chunk = max(1, int(round(config.rates.control_hz)))  # the run's chunks of the reference
+        self.chunk = config.rates.periods_per_second  # the run's chunks of the reference
         self.inputs = RunInputs(config)
         self.table_k0, self.table = -self.chunk - 1, np.zeros((0, 4))  # no table yet
         self._reference(0)

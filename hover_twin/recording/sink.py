@@ -148,7 +148,7 @@ class RecordingSink:
         self.max_rows = max(self.batch_rows, int(round(DEFAULT_BATCH_S / self.dt)))  # rows per send at most
         # a recorded run is simulated a batch per chunk, but never less than simulate's second:
         # fewer hand-overs between the simulating thread and the sink's (200 s runs: +62 % -> +46 %)
-        self.chunk_periods = min(config.n_periods, max(self.batch_rows, int(round(config.rates.control_hz))))
+        self.chunk_periods = min(config.n_periods, max(self.batch_rows, config.rates.periods_per_second))
         self.sent = 0  # run rows [0, sent) are out
         self.buffered_to = 0  # rows [sent, buffered_to) are in ``pending``
         self.pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (first row, raw rows, quat_des rows)

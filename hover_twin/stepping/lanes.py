@@ -68,7 +68,7 @@ class Lanes:
         self.controller = ExternalCommand(output)
         self.output = output
         self.n = config.n_periods
-        self.chunk = max(1, int(round(config.rates.control_hz)))  # C periods per draw of inputs (one second)
+        self.chunk = config.rates.periods_per_second  # C periods per draw of inputs (one second)
         self.substeps = config.rates.substeps
         self.data = [plant.new_data() for _ in range(num)]
         self.pointers = np.ascontiguousarray(np.stack([period.env_pointers(plant, d) for d in self.data]))
