@@ -19,7 +19,7 @@ import hover_twin.stepping.lanes
 from hover_twin.config import ConfigError, build_config
 from hover_twin.controllers import make_controller
 from hover_twin.core.actuator import eq6
-from hover_twin.env import EnvParams, HoverEnv, HoverVectorEnv
+from hover_twin.env import EnvOptions, EnvParams, HoverEnv, HoverVectorEnv
 from hover_twin.stepping.lanes import desired_quat_rate
 from hover_twin.params import ControllerParams, RunConfig, ScenarioParams
 from hover_twin.recording import VOLTAGE_REF
@@ -245,23 +245,23 @@ def test_configuration_overrides_as_the_command_line_and_checked_like_a_file():
 
 
 def test_both_envs_are_built_by_one_setup(monkeypatch):
-    """HoverEnv and HoverVectorEnv take their shared keywords (same names, same defaults) to one
-    place, EnvSetup.build: the same keywords give the same configuration, weights, plant and spaces."""
+    """HoverEnv and HoverVectorEnv take their shared keywords, declared once as the fields of
+    EnvOptions (neither constructor repeats one: only config stays positional), to one place,
+    EnvSetup.build: the same keywords, or the same EnvOptions, give the same configuration, weights,
+    plant and spaces."""
     import inspect
 
     from hover_twin.env.setup import EnvSetup
 
-    built = inspect.signature(EnvSetup.build).parameters
-    for cls, own in ((HoverEnv, ()), (HoverVectorEnv, ("nthread",))):
-        for name, p in inspect.signature(cls.__init__).parameters.items():
-            if name != "self" and name not in own:
-                assert name in built and built[name].default == p.default, (cls.__name__, name)
+    assert "config" in {f.name for f in dataclasses.fields(EnvOptions)}
+    for cls, own in ((HoverEnv, ()), (HoverVectorEnv, ("num_envs", "record_env", "nthread"))):
+        assert list(inspect.signature(cls.__init__).parameters) == ["self", *own[:1], "config", *own[1:], "env_options", "keywords"]
     calls = []
     real = EnvSetup.build.__func__
 
-    def build(cls, *args, **kwargs):
-        calls.append(kwargs.get("num_envs", 1))
-        return real(cls, *args, **kwargs)
+    def build(cls, options, **kwargs):
+        calls.append((options, kwargs.get("num_envs", 1)))
+        return real(cls, options, **kwargs)
 
     monkeypatch.setattr(EnvSetup, "build", classmethod(build))
     keywords = dict(
@@ -269,12 +269,34 @@ def test_both_envs_are_built_by_one_setup(monkeypatch):
         action="virtual", env={"effort_weight": 0.01},
     )  # fmt: skip
     one, many = HoverEnv(**keywords), HoverVectorEnv(3, **keywords)
-    assert calls == [1, 3]
+    options = EnvOptions(**keywords)
+    assert calls == [(options, 1), (options, 3)]
     assert one.config == many.config and one.env_params == many.env_params and one.plant is many.plant
     assert one.config.scenario.name == "roll" and one.config.faults.sensor_delay_periods == 2 and one.env_params.effort_weight == 0.01
     assert one.env_setup.config == one.config and many.env_setup.lanes is many.lanes and many.lanes.num == 3
     assert (one.output, one.action_kind) == (many.output, many.action_kind)
     assert one.action_space == many.single_action_space and one.observation_space == many.single_observation_space
+    given = HoverEnv(env_options=options)
+    assert given.env_setup.options == options and given.config == one.config and given.env_params == one.env_params
+
+
+def test_env_options_and_keywords_together():
+    """The keywords given beside env_options replace its fields (config too, positional or not);
+    gymnasium.make passes either through."""
+    options = EnvOptions(config=RunConfig(), scenario="roll", action="virtual")
+    env = HoverEnv(SHORT, env_options=options, action="voltage")
+    assert env.env_setup.options == dataclasses.replace(options, config=SHORT, action="voltage")
+    assert env.action_kind == "voltage" and env.config.scenario.name == "roll" and env.config.scenario.duration == SHORT.scenario.duration
+    made = gymnasium.make("HoverTwin-v0", env_options=EnvOptions(config=SHORT, action="virtual")).unwrapped
+    assert made.action_kind == "virtual" and made.config == SHORT
+    many = HoverVectorEnv(2, env_options=options, duration=0.1, record_env=1)
+    assert many.config.scenario.name == "roll" and many.config.scenario.duration == 0.1 and many.action_kind == "virtual"
+    with pytest.raises(TypeError, match=r"^HoverEnv\(\) got an unexpected keyword argument 'scenaro'; expected one of config, scenario"):
+        HoverEnv(scenaro="roll")
+    with pytest.raises(TypeError, match=r"^HoverVectorEnv\(\) got an unexpected keyword argument 'nthreads'"):
+        HoverVectorEnv(2, nthreads=1)
+    with pytest.raises(TypeError, match=r"^env_options: expected an EnvOptions, got dict$"):
+        HoverEnv(env_options={"scenario": "roll"})
 
 
 def test_the_constructors_refuse_bad_keywords_in_their_own_words(tmp_path):

@@ -12,7 +12,8 @@
 :class:`HoverEnv` (:mod:`.hover_env`) steps one control period of the run's compiled core per call,
 with the agent's action as the command of the external controller;
 :class:`HoverVectorEnv` (:mod:`.vector_env`) steps many in threads. The reward and its weights
-(``[env]`` table): :class:`EnvParams` (:mod:`.settings`). The compiled side, which the real-time
+(``[env]`` table): :class:`EnvParams`; what an environment is built from (the constructors' keywords):
+:class:`EnvOptions` (both in :mod:`.settings`). The compiled side, which the real-time
 server shares and which needs no gymnasium, is :mod:`hover_twin.stepping`; without gymnasium, naming :class:`HoverEnv` or :class:`HoverVectorEnv` raises the
 ImportError that says how to install it.
 """
@@ -20,7 +21,7 @@ ImportError that says how to install it.
 from __future__ import annotations
 
 from .._lazy import attach
-from .settings import EnvParams, env_params
+from .settings import EnvOptions, EnvParams, env_params
 
 ENV_ID = "HoverTwin-v0"
 GYM_CLASSES = {"HoverEnv": (f"{__name__}.hover_env", "HoverEnv"), "HoverVectorEnv": (f"{__name__}.vector_env", "HoverVectorEnv")}
@@ -48,4 +49,4 @@ def __getattr__(name: str):
     return _resolve(name)
 
 
-__all__ = ["ENV_ID", "EnvParams", "HoverEnv", "HoverVectorEnv", "env_params"]
+__all__ = ["ENV_ID", "EnvOptions", "EnvParams", "HoverEnv", "HoverVectorEnv", "env_params"]

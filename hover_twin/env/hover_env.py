@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -15,7 +15,7 @@ from ..params import AXES, RunConfig
 from ..result import ExitStatus
 from ..stepping import observation, period
 from ..stepping.lanes import SEED_BOUND, episode_config
-from .settings import EnvParams
+from .settings import EnvOptions, options_of
 from .setup import EnvSetup
 
 O_OBS, N_OBS = observation.O_OBS, observation.N_OBS
@@ -27,7 +27,7 @@ RUNNING, TERMINATED, TRUNCATED, REFILL, BAD_ACTION, ENDED = (
     period.RUNNING, period.TERMINATED, period.TRUNCATED, period.REFILL, period.BAD_ACTION, period.ENDED,
 )  # fmt: skip
 COMPLETED = ExitStatus.COMPLETED
-F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled step is kept compiled for
+F32, F64 = np.dtype(np.float32), np.dtype(np.float64)  # the action types the compiled period is kept compiled for
 
 
 def spaces_of(config: RunConfig, output: int) -> tuple[spaces.Box, spaces.Box]:
@@ -88,25 +88,11 @@ class HoverEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(
-        self,
-        config: RunConfig | str | Path | None = None,
-        *,
-        scenario: str | None = None,
-        duration: float | None = None,
-        initial_euler_deg=None,
-        overrides: Mapping[str, Mapping[str, Any]] | None = None,
-        action: str = "voltage",
-        env: EnvParams | Mapping[str, Any] | None = None,
-        rrd: str | Path | None = None,
-        model: str | Path | None = None,
-        render_mode: str | None = None,
-    ):
-        setup = self.env_setup = EnvSetup.build(
-            config, scenario=scenario, duration=duration, initial_euler_deg=initial_euler_deg, overrides=overrides,
-            action=action, env=env, rrd=rrd, model=model, render_mode=render_mode,
-            render_hint=" (record to Rerun with rrd=PATH)",
-        )  # fmt: skip
+    def __init__(self, config: RunConfig | str | Path | None = None, *, env_options: EnvOptions | None = None, **keywords):
+        """``config`` and ``keywords``: the fields of :class:`~hover_twin.env.settings.EnvOptions`;
+        or all of them as one ``env_options`` (the keywords given as well replace its fields)."""
+        options = options_of("HoverEnv", env_options, config, keywords)
+        setup = self.env_setup = EnvSetup.build(options, render_hint=" (record to Rerun with rrd=PATH)")
         self.render_mode = None
         self.config, self.env_params, self.action_kind, self.output = setup.config, setup.env_params, setup.action, setup.output
         self.plant, self.rrd, self.lanes, self.recorder = setup.plant, setup.rrd, setup.lanes, setup.recorder
@@ -114,7 +100,7 @@ class HoverEnv(gym.Env):
         self.episode_config: RunConfig | None = None  # the run of the current episode (its seed in sensor.seed)
         self.episodes = 0
         self._out = self.lanes.out[0]
-        self._step = period.step_one
+        self._run_period = period.one_env_period
         self._args = (0, *self.lanes.args)
 
     # -- the episode ---------------------------------------------------------------------------
@@ -143,7 +129,7 @@ class HoverEnv(gym.Env):
     def step(self, action):
         if type(action) is not np.ndarray or action.ndim != 1 or (action.dtype is not F32 and action.dtype is not F64):
             action = self._as_action(action)
-        code = self._step(*self._args, action)
+        code = self._run_period(*self._args, action)
         o = self._out.copy()
         if code == RUNNING:
             return (
@@ -153,17 +139,17 @@ class HoverEnv(gym.Env):
                 False,
                 info_of(o),
             )
-        return self._step_end(code, o, action)
+        return self._not_running(code, o, action)
 
     def _as_action(self, action) -> np.ndarray:
-        """Any other action as the float64 vector the compiled step takes (which is compiled per array type)."""
+        """Any other action as the float64 vector the compiled period takes (which is compiled per array type)."""
         a = np.asarray(action, dtype=np.float64)
         if a.ndim != 1:
             raise ValueError(f"action: expected {self.action_space.shape[0]} numbers ({self.action_kind}), got shape {a.shape}")
         return a
 
-    def _step_end(self, code: int, o: np.ndarray, action):
-        """The steps that are not plain: a refill of the inputs, the end of the episode, a refused call."""
+    def _not_running(self, code: int, o: np.ndarray, action):
+        """A period that did not end RUNNING: a refill of the inputs, the end of the episode, a refused call."""
         if code == BAD_ACTION:
             width = 3 if self.output == OUTPUT_VIRTUAL else 4
             raise ValueError(f"action: expected {width} numbers ({self.action_kind}), got shape {np.shape(action)}")

@@ -6,7 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from ..config import TABLES, ConfigError, build_config, check_table, read_toml
 from ..params import ParameterError, RunConfig, ScenarioParams
@@ -35,6 +35,44 @@ class EnvParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ParameterError(f"env.{key}", f"expected a finite number >= 0, got {v!r}")
             object.__setattr__(self, key, float(v))
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """What an environment is built from, declared once for :class:`~hover_twin.env.HoverEnv` and
+    :class:`~hover_twin.env.HoverVectorEnv`: both take these fields as their keywords (so does
+    ``gymnasium.make("HoverTwin-v0", ...)``) or as one ``env_options=EnvOptions(...)``. Checked
+    when the environment is built, each error naming its field."""
+
+    # a TOML file (every key optional, as `hover-twin run --config`; its [env] table: the reward
+    # weights), a RunConfig, or None (the defaults)
+    config: RunConfig | str | Path | None = None
+    scenario: str | None = None  # as `hover-twin run --scenario`
+    duration: float | None = None  # s, as --duration
+    initial_euler_deg: Sequence[float] | None = None  # (roll, pitch, yaw), as --initial-euler
+    overrides: Mapping[str, Mapping[str, Any]] | None = None  # any table's values: {"faults": {"sensor_delay_periods": 2}}
+    action: str = "voltage"  # "voltage": V1..V4 (V); "virtual": u of eq. 5 (V^2), made voltages by eq. 6
+    env: EnvParams | Mapping[str, Any] | None = None  # the reward weights, or some of their fields on the file's
+    rrd: str | Path | None = None  # record the episodes to Rerun (episode i >= 1 to <stem>-<i><suffix>)
+    model: str | Path | None = None  # the MJCF (default: the packaged one)
+    render_mode: str | None = None  # Gymnasium's; the environment does not render (None only)
+
+
+ENV_OPTIONS = tuple(f.name for f in dataclasses.fields(EnvOptions))
+
+
+def options_of(owner: str, options: EnvOptions | None, config, keywords: Mapping[str, Any]) -> EnvOptions:
+    """The options of ``owner``'s constructor: ``options`` (or the defaults) with its ``config`` (unless
+    None) and its other keywords on top; an unknown keyword is a TypeError, as for any signature."""
+    if options is None:
+        options = EnvOptions()
+    elif not isinstance(options, EnvOptions):
+        raise TypeError(f"env_options: expected an EnvOptions, got {type(options).__name__}")
+    unknown = sorted(set(keywords) - set(ENV_OPTIONS))
+    if unknown:
+        raise TypeError(f"{owner}() got an unexpected keyword argument {unknown[0]!r}; expected one of {', '.join(ENV_OPTIONS)}")
+    given = {"config": config, **keywords} if config is not None else dict(keywords)
+    return dataclasses.replace(options, **given) if given else options
 
 
 def env_params(doc: Mapping | None, overrides: Mapping[str, Any] | None = None) -> EnvParams:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numba
 import numpy as np
@@ -18,7 +18,7 @@ from ..result import ExitStatus
 from ..stepping import observation, period
 from ..stepping.lanes import SEED_BOUND, episode_config
 from .recorder import EpisodeRecorder
-from .settings import EnvParams
+from .settings import EnvOptions, options_of
 from .setup import EnvSetup
 from .hover_env import F32, F64, spaces_of
 
@@ -64,22 +64,15 @@ class HoverVectorEnv(VectorEnv):
         num_envs: int = 1,
         config: RunConfig | str | Path | None = None,
         *,
-        scenario: str | None = None,
-        duration: float | None = None,
-        initial_euler_deg=None,
-        overrides: Mapping[str, Mapping[str, Any]] | None = None,
-        action: str = "voltage",
-        env: EnvParams | Mapping[str, Any] | None = None,
-        rrd: str | Path | None = None,
         record_env: int = 0,
-        model: str | Path | None = None,
         nthread: int = 0,
-        render_mode: str | None = None,
+        env_options: EnvOptions | None = None,
+        **keywords,
     ):
-        setup = self.env_setup = EnvSetup.build(
-            config, num_envs=num_envs, scenario=scenario, duration=duration, initial_euler_deg=initial_euler_deg,
-            overrides=overrides, action=action, env=env, rrd=rrd, record_env=record_env, model=model, render_mode=render_mode,
-        )  # fmt: skip
+        """``config`` and ``keywords``: the fields of :class:`~hover_twin.env.settings.EnvOptions`, as
+        HoverEnv's; or all of them as one ``env_options`` (the keywords given as well replace its fields)."""
+        options = options_of("HoverVectorEnv", env_options, config, keywords)
+        setup = self.env_setup = EnvSetup.build(options, num_envs=num_envs, record_env=record_env)
         self.render_mode = None
         self.config, self.env_params, self.action_kind, self.output = setup.config, setup.env_params, setup.action, setup.output
         self.plant, self.rrd, self.lanes, self.recorder = setup.plant, setup.rrd, setup.lanes, setup.recorder

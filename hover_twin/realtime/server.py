@@ -2,7 +2,7 @@
 
 The run is a lane of :class:`~hover_twin.stepping.lanes.Lanes` (as a Gymnasium environment's) whose
 controller is the external command, stepped one period at a time by
-:func:`hover_twin.stepping.period.step_one`: the run's own sensor, actuator shim, V_max limit and
+:func:`hover_twin.stepping.period.one_env_period`: the run's own sensor, actuator shim, V_max limit and
 flags, fault checks, row layout and physics, no second loop. Around each step:
 
 - at the period's deadline t0 + k dt (absolute: a late period never shifts the next ones), send
@@ -171,7 +171,7 @@ class Server:
             raise ValueError(f"budget: expected a finite time > 0, got {budget_s!r}")
         warm = Lanes(config, 1, OUTPUT_VOLTAGE, plant)  # compile the step before any deadline: one period of a throwaway lane
         warm.reset(0, config)
-        period.step_one(0, *warm.args, np.zeros(4))
+        period.one_env_period(0, *warm.args, np.zeros(4))
         self.lanes = Lanes(config, 1, OUTPUT_VOLTAGE, plant, keep_rows=True)
         self.lanes.reset(0, config)
         self.signal_names = self.lanes.signal_names
@@ -241,7 +241,7 @@ class Server:
         chunk = lanes.chunk
         sock, peer, packet, state_buffer = self.sock, self.peer, self.packet, self.state_buffer
         action, counters = self.action, lanes.counters
-        step, args = period.step_one, (0, *lanes.args)
+        step, args = period.one_env_period, (0, *lanes.args)
         rows_table, q_des_table = lanes.rows[0], lanes.q_des[0]
         lateness_us, latency_us, late = np.zeros(chunk), np.full(chunk, math.nan), np.zeros(chunk)
         timing = (lateness_us, latency_us, late)

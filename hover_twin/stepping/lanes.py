@@ -94,7 +94,7 @@ class Lanes:
         # all lanes and episodes, the same numbers as RunInputs.chunk's, element for element
         periods = self.n + self.chunk + 1
         self.reference = reference_table(config, periods) if periods <= REFERENCE_TABLE_MAX_PERIODS else None
-        self.args = (ws.fw, ws.iw, self.pointers)  # of period.step_one / env_periods after the lane index, before the action
+        self.args = (ws.fw, ws.iw, self.pointers)  # of period.one_env_period / env_periods after the lane index, before the action
 
     def reset(self, i: int, config: RunConfig) -> None:
         """Lane i at the start of the run ``config`` (this lane's configuration with an episode's seed)."""

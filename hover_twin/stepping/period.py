@@ -17,7 +17,7 @@ physics substeps; there is no second copy of the loop. Around that one call:
 its own MjData with its own period counter (after autoresets the environments of a vector are at
 different periods). Inside these calls a MuJoCo warning is only counted and MuJoCo's stage timers
 are off: :func:`env_periods` (without the GIL) runs inside :func:`~hover_twin.core.mujoco_c.quiet_engine`,
-whose scopes are shared by every thread; :func:`step_one` (a single env's step, with the GIL held
+whose scopes are shared by every thread; :func:`one_env_period` (a single env's period, with the GIL held
 throughout) switches the two slots in compiled code (columns P_WARN_SLOT, P_QUIET, P_TIME_SLOT
 of the pointers), which saves a context manager per step.
 
@@ -72,7 +72,7 @@ from ..core.binding import pointers
 
 # counters
 K, BASE, N, DONE, N_COUNTERS = 0, 1, 2, 3, 4
-# step outcomes
+# outcomes of env_period
 ENDED, BAD_ACTION, RUNNING, TERMINATED, TRUNCATED, REFILL = -2, -1, 0, 1, 2, 3
 # pointers: binding.pointers' columns, then MuJoCo's warning handler slot, the quiet handler and the timer slot
 P_WARN_SLOT, P_QUIET, P_TIME_SLOT, N_ENV_POINTERS = N_POINTERS, N_POINTERS + 1, N_POINTERS + 2, N_POINTERS + 3
@@ -189,7 +189,7 @@ def unpack(fw, iw):
 def _quiet_engine(pointers):
     """MuJoCo's warnings only counted and its stage timers off, as under :func:`~hover_twin.core.mujoco_c.quiet_engine`;
     returns what the two slots held. Only for calls that hold the GIL from here to :func:`_restore_engine`
-    (:func:`step_one`): no Python scope can begin or end meanwhile, and a scope already open (a run
+    (:func:`one_env_period`): no Python scope can begin or end meanwhile, and a scope already open (a run
     in another thread) has the slots quiet, so saving and restoring them changes nothing."""
     warn = carray(_as_pointer(pointers[0, P_WARN_SLOT]), (1,), np.uintp)
     timer = carray(_as_pointer(pointers[0, P_TIME_SLOT]), (1,), np.uintp)
@@ -275,7 +275,7 @@ def env_period(
 
 
 @njit(cache=True)
-def step_one(i, fw, iw, pointers, action):
+def one_env_period(i, fw, iw, pointers, action):
     """:func:`env_period` of environment i under :func:`_quiet_engine` (a :class:`~hover_twin.env.HoverEnv` step)."""
     ctl, cmds, rp, rs, faults, q_des, q_rate, noise, gusts, dropout, rows, out, weights, work, sizes, counters = unpack(fw, iw)
     previous = _quiet_engine(pointers)
