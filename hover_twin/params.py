@@ -317,10 +317,10 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class RateParams:
-    """The ``[rates]`` table, and the one place the run's numbers of periods and steps are worked out
-    from them: every count of control periods, physics steps per period and period length in the
-    package is one of the properties or methods below (a test scans for arithmetic on the rates
-    elsewhere)."""
+    """The ``[rates]`` table, and the one place that computes with its two rates: the periods of a
+    duration, one second of periods, physics steps per period, the lengths of a period and of a
+    physics step are the properties and methods below (tests/test_rates.py scans every other
+    module for arithmetic on control_hz or physics_hz, or an inverted period)."""
 
     physics_hz: float = 1000.0
     control_hz: float = 500.0
