@@ -269,7 +269,7 @@ def test_mujoco_frame_torque_of_each_rotor_has_the_twin_input_matrix_signs():
 def run_step(ctl, q_meas, q_des=IDENTITY):
     cmd = np.zeros(4)
     internals = np.zeros(len(ctl.internal_names))
-    L.step(ctl.params, ctl._state, np.asarray(q_meas, float), np.asarray(q_des, float), cmd, internals)
+    L.control(ctl.params, ctl._state, np.asarray(q_meas, float), np.asarray(q_des, float), cmd, internals)
     return cmd, dict(zip(ctl.internal_names, internals))
 
 
