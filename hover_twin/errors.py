@@ -19,8 +19,14 @@ __all__ = ["HoverTwinError"]
 class HoverTwinError(Exception):
     """An error of the twin, as one line for the user.
 
-    ``argument``: the name the message starts with, of the argument it is about (``"model"``,
-    ``"out"``), or None (a config key or no single argument)."""
+    Args:
+        *args: As ``Exception``'s: the message first.
+        argument: The name the message starts with, of the argument it is about (``"model"``,
+            ``"out"``), or None (a config key or no single argument).
+
+    Attributes:
+        argument: As given (None by default).
+    """
 
     argument: str | None = None
 

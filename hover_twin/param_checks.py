@@ -13,7 +13,15 @@ from .errors import HoverTwinError
 
 
 class ParameterError(HoverTwinError, ValueError):
-    """A parameter has a value the twin cannot use; ``key`` names it as in the config file."""
+    """A parameter has a value the twin cannot use.
+
+    Args:
+        key: The parameter as the config file names it (``plant.inertia``); the message starts with it.
+        message: What is wrong with its value.
+
+    Attributes:
+        key: As given.
+    """
 
     def __init__(self, key: str, message: str):
         super().__init__(f"{key}: {message}")

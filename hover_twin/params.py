@@ -189,6 +189,7 @@ class PlantParams:
 
     @property
     def tilt_limited(self) -> bool:
+        """Whether the rig's stop on the tilt is modelled (``tilt_limit_deg`` finite)."""
         return math.isfinite(self.tilt_limit_deg)
 
 @dataclass(frozen=True)
@@ -286,16 +287,37 @@ class RateParams:
         return int(round(self.physics_hz / self.control_hz))
 
     def period_count(self, duration_s: float) -> float:
-        """``duration_s`` in control periods, not rounded."""
+        """``duration_s`` in control periods, not rounded.
+
+        Args:
+            duration_s: A duration, s.
+
+        Returns:
+            ``duration_s * control_hz``.
+        """
         return duration_s * self.control_hz
 
     def periods(self, duration_s: float) -> int:
-        """The whole number of control periods nearest to ``duration_s``."""
+        """The whole number of control periods nearest to a duration.
+
+        Args:
+            duration_s: A duration, s.
+
+        Returns:
+            ``round(duration_s * control_hz)``.
+        """
         return int(round(self.period_count(duration_s)))
 
     def duration_s(self, periods):
-        """How long ``periods`` control periods last, s (a number or an array). A run's clock is
-        ``k * control_dt`` instead, which can differ from this in the last bit."""
+        """How long a number of control periods lasts. A run's clock is ``k * control_dt`` instead,
+        which can differ from this in the last bit.
+
+        Args:
+            periods: A number of control periods (a number or an array).
+
+        Returns:
+            ``periods / control_hz``, s, of the same shape.
+        """
         return periods / self.control_hz
 
     @property
@@ -305,7 +327,14 @@ class RateParams:
         return max(1, self.periods(1.0))
 
     def first_period_at(self, time_s: float) -> int:
-        """The first control period that starts at or after ``time_s`` (within 1e-9 of a period)."""
+        """The first control period that starts at or after a time (within 1e-9 of a period).
+
+        Args:
+            time_s: A time from the run's start, s.
+
+        Returns:
+            The period's index.
+        """
         return math.ceil(self.period_count(time_s) - 1e-9)
 
 
@@ -453,6 +482,7 @@ class DisturbanceParams:
 
     @property
     def has_gust(self) -> bool:
+        """Whether the gusts are on (any ``gust_std`` above 0)."""
         return any(self.gust_std)
 
 
@@ -600,7 +630,11 @@ class RunConfig:
         return self.rates.periods(self.scenario.duration)
 
     def ideal(self) -> "RunConfig":
-        """The paper's idealised plant: no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit."""
+        """The paper's idealised plant: no quantisation, no noise, V_max = inf, J_r = 0, no lag, no tilt limit.
+
+        Returns:
+            This config with those tables' fields replaced (``IDEAL_OVERRIDES``).
+        """
         return dataclasses.replace(
             self, **{table: dataclasses.replace(getattr(self, table), **fields) for table, fields in IDEAL_OVERRIDES.items()}
         )

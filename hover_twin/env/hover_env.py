@@ -93,6 +93,11 @@ class HoverEnv(gym.Env):
             ``close()`` for an unfinished one.
         model: The MJCF file (default: the packaged one).
         render_mode: Must be None: the environment records to Rerun instead (``rrd``).
+        env_options: All of the above as one :class:`~hover_twin.env.settings.EnvOptions`; the
+            keywords given as well replace its fields.
+        **keywords: The fields of :class:`~hover_twin.env.settings.EnvOptions` above but ``config``
+            (``scenario``, ``duration``, ``initial_euler_deg``, ``overrides``, ``action``, ``env``,
+            ``rrd``, ``model``, ``render_mode``); another name is a TypeError.
 
     Raises:
         ValueError: An unknown ``action``, a ``render_mode``.

@@ -71,6 +71,9 @@ class HoverVectorEnv(VectorEnv):
         model: As HoverEnv's.
         nthread: Threads of the compiled core (0: one per core).
         render_mode: Must be None, as HoverEnv's.
+        env_options: The options as one :class:`~hover_twin.env.settings.EnvOptions`, as HoverEnv's.
+        **keywords: The fields of :class:`~hover_twin.env.settings.EnvOptions` but ``config``, as
+            HoverEnv's.
 
     Raises:
         ValueError: An unknown ``action``, a ``render_mode``, ``num_envs`` or ``record_env`` out
