@@ -80,24 +80,11 @@ class HoverEnv(gym.Env):
     Args:
         config: A TOML file (every key optional, as for ``hover-twin run``; its ``[env]`` table
             holds the reward weights), a :class:`~hover_twin.params.RunConfig`, or None (the defaults).
-        scenario: A scenario preset over the config's (``"pitch"``, ``"roll"``, ...).
-        duration: The episode's length, s (its truncation).
-        initial_euler_deg: (3,) the initial roll, pitch, yaw, deg.
-        overrides: Any table's values over the config (``{"faults": {"sensor_delay_periods": 2}}``).
-        action: ``"voltage"``: the action is the four motor voltages V1..V4, V, shape (4,) in
-            [0, V_max]; ``"virtual"``: u of eq. (5), V^2, shape (3,), turned into voltages by eq. (6).
-        env: Reward weights: :class:`~hover_twin.env.settings.EnvParams` or a mapping of its
-            fields (over the config's ``[env]``).
-        rrd: Record every episode to Rerun: the first to this path, episode i >= 1 to
-            ``<stem>-<i><suffix>``; a file is complete when its episode ends, or at ``reset()`` or
-            ``close()`` for an unfinished one.
-        model: The MJCF file (default: the packaged one).
-        render_mode: Must be None: the environment records to Rerun instead (``rrd``).
-        env_options: All of the above as one :class:`~hover_twin.env.settings.EnvOptions`; the
+        env_options: The options as one :class:`~hover_twin.env.settings.EnvOptions`; the
             keywords given as well replace its fields.
-        **keywords: The fields of :class:`~hover_twin.env.settings.EnvOptions` above but ``config``
-            (``scenario``, ``duration``, ``initial_euler_deg``, ``overrides``, ``action``, ``env``,
-            ``rrd``, ``model``, ``render_mode``); another name is a TypeError.
+        **keywords: The other fields of :class:`~hover_twin.env.settings.EnvOptions` (``scenario``,
+            ``duration``, ``initial_euler_deg``, ``overrides``, ``action``, ``env``, ``rrd``,
+            ``model``, ``render_mode``: what each means is said there); another name is a TypeError.
 
     Raises:
         ValueError: An unknown ``action``, a ``render_mode``.

@@ -42,7 +42,25 @@ class EnvOptions:
     """What an environment is built from, declared once for :class:`~hover_twin.env.HoverEnv` and
     :class:`~hover_twin.env.HoverVectorEnv`: both take these fields as their keywords (so does
     ``gymnasium.make("HoverTwin-v0", ...)``) or as one ``env_options=EnvOptions(...)``. Checked
-    when the environment is built, each error naming its field."""
+    when the environment is built, each error naming its field.
+
+    Attributes:
+        config: A TOML file (every key optional, as for ``hover-twin run``; its ``[env]`` table
+            holds the reward weights), a :class:`~hover_twin.params.RunConfig`, or None (the defaults).
+        scenario: A scenario preset over the config's (``"pitch"``, ``"roll"``, ...).
+        duration: The episode's length, s (its truncation).
+        initial_euler_deg: (3,) the initial roll, pitch, yaw, deg.
+        overrides: Any table's values over the config (``{"faults": {"sensor_delay_periods": 2}}``).
+        action: ``"voltage"``: the action is the four motor voltages V1..V4, V, shape (4,) in
+            [0, V_max]; ``"virtual"``: u of eq. (5), V^2, shape (3,), turned into voltages by eq. (6).
+        env: Reward weights: :class:`~hover_twin.env.settings.EnvParams` or a mapping of its
+            fields (over the config's ``[env]``).
+        rrd: Record every episode to Rerun: the first to this path, episode i >= 1 to
+            ``<stem>-<i><suffix>``; a file is complete when its episode ends, or at ``reset()`` or
+            ``close()`` for an unfinished one.
+        model: The MJCF file (default: the packaged one).
+        render_mode: Must be None: the environment records to Rerun instead (``rrd``).
+    """
 
     # a TOML file (every key optional, as `hover-twin run --config`; its [env] table: the reward
     # weights), a RunConfig, or None (the defaults)

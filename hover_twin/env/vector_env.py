@@ -59,18 +59,9 @@ class HoverVectorEnv(VectorEnv):
     Args:
         num_envs: How many environments (>= 1).
         config: As :class:`~hover_twin.env.HoverEnv`'s, for all of them.
-        scenario: As HoverEnv's.
-        duration: As HoverEnv's.
-        initial_euler_deg: As HoverEnv's.
-        overrides: As HoverEnv's.
-        action: As HoverEnv's.
-        env: As HoverEnv's.
-        rrd: Record the episodes of environment ``record_env`` to Rerun, as HoverEnv records its own
-            (one file per episode).
-        record_env: The environment recorded (0..num_envs - 1).
-        model: As HoverEnv's.
+        record_env: The environment whose episodes ``rrd`` records (0..num_envs - 1), as HoverEnv
+            records its own (one file per episode).
         nthread: Threads of the compiled core (0: one per core).
-        render_mode: Must be None, as HoverEnv's.
         env_options: The options as one :class:`~hover_twin.env.settings.EnvOptions`, as HoverEnv's.
         **keywords: The fields of :class:`~hover_twin.env.settings.EnvOptions` but ``config``, as
             HoverEnv's.
