@@ -1,5 +1,6 @@
 """Families of closed-loop runs: plan (:mod:`.plan`), run on the compiled batched core in threads
-(:mod:`.runner`), one row per run (:mod:`.rows`), resume, summarise (:mod:`.summary`).
+(:mod:`.runner`), one row per run (:mod:`.rows`), written out and resumed (:mod:`.destination`), summarise
+(:mod:`.summary`).
 
 The ``[sweep]`` table of a config file (every key optional)::
 
@@ -42,7 +43,6 @@ leaves ``PATH.part`` with every finished run; ``--resume`` reads ``PATH.part`` (
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,10 +56,10 @@ from ..files import OutputError, WriteFailed, check_writable
 from .rows import COLUMN_NAMES, csv_bytes, CONVERGED_DEG, TAIL_FRACTION, converged, output_format, part_path, read_rows, result_row, tail_error_deg, write_rows
 from ..params import PAPER_ANGLES, PAPER_SCENARIOS
 from .settings import ICS_MODES, SPREAD_KEYS, SweepSettings, parse_angles, sweep_settings
+from .destination import SweepOutput
 from .summary import summarize
 from .vary import Axis, parse_vary
 from ..files import Writer
-from ..signals import interrupts_deferred
 
 
 @dataclass
@@ -106,64 +106,37 @@ def run_sweep(
     cluster that cannot give them raises :class:`.dask_runner.ClusterRefused` before any run (nothing
     written); a cluster lost mid-sweep ends it like an interrupt, with the outcome's ``lost`` set.
     """
+    request = _as_request(request, settings, family)
+    specs = plan(request)
+    output = SweepOutput.open(out, request.vary, resume=resume, plan_hash=specs[0].plan_hash if specs else "", planned=len(specs))
+    todo = [s for s in specs if s.index not in output.done_runs]
+    if todo:
+        max_batch = min(max_batch, runs_per_batch(todo[0].config))
+    outcome = SweepOutcome(rows=[], planned=len(specs), resumed=len(output.done), out=output.out)
+    bar = Progress(sum(s.config.n_periods for s in todo), len(todo), progress)
+    start = time.perf_counter()
+    _run_units(todo, outcome, output.add, bar, scheduler=scheduler, workers=workers, max_batch=max_batch, vary=request.vary)
+    outcome.wall_s = time.perf_counter() - start
+    outcome.output_error = output.finish(interrupted=outcome.interrupted, failed=outcome.output_error)
+    outcome.rows = sorted(output.rows, key=lambda r: r["run"])
+    return outcome
+
+
+def _as_request(request: SweepRequest | RunConfig, settings: SweepSettings | None, family: dict) -> SweepRequest:
+    """run_sweep's first arguments as one SweepRequest (TypeError for a request with more besides)."""
     if isinstance(request, SweepRequest):
         if settings is not None or family:
             given = ["settings"] * (settings is not None) + sorted(family)
             raise TypeError(f"run_sweep: a SweepRequest holds its settings and family; got {', '.join(given)} besides")
-    else:
-        request = SweepRequest(request, settings, **family)
-    vary = request.vary
-    specs = plan(request)
-    hash_ = specs[0].plan_hash if specs else ""
-    done: list[dict] = []
-    target = check_writable(out, "--out") if out is not None else None
-    stream = None
-    streamed = target is not None and target.streamed
-    fmt = ("csv" if streamed else output_format(out)) if out is not None else None
-    if streamed:
-        if str(out).lower().endswith(".parquet"):
-            raise OutputError(f"--out: {out} is a pipe or a device: it takes CSV rows, not Parquet")
-        if resume:
-            raise OutputError(f"--resume: {out} is a pipe or a device; resume needs a file")
-        fmt = "csv"
-    elif out is not None:
-        out = Path(out)
-        part = part_path(out)
-        if resume:
-            source = part if part.exists() else (out if out.exists() else None)
-            if source is not None:
-                existing = read_rows(source, vary)
-                foreign = {r["plan_hash"] for r in existing} - {hash_}
-                if foreign:
-                    raise OutputError(f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario, --controller or --vary differ)")
-                by_run = {r["run"]: r for r in existing}
-                done = [by_run[i] for i in sorted(by_run) if i < len(specs)]
-        elif part.exists():
-            raise OutputError(f"--out: {part} holds an interrupted sweep: continue it with --resume or delete it")
-    done_ids = {r["run"] for r in done}
-    todo = [s for s in specs if s.index not in done_ids]
-    rows = list(done)
+        return request
+    return SweepRequest(request, settings, **family)
 
-    def on_rows(unit_rows: list[dict]) -> None:
-        rows.extend(unit_rows)
-        with interrupts_deferred():
-            if stream is not None:
-                stream.write(csv_bytes(unit_rows, vary, header=False))
-                stream.flush()
-            elif out is not None:
-                write_rows(rows, part_path(out), fmt, vary)
 
-    if target is not None and target.streamed:
-        stream = Writer(target, binary=True)
-        stream.write(csv_bytes([], vary, header=True))
-
-    if todo:
-        max_batch = min(max_batch, runs_per_batch(todo[0].config))
-    total_periods = sum(s.config.n_periods for s in todo)
-    bar = Progress(total_periods, len(todo), progress)
-    start = time.perf_counter()
-    interrupted = False
-    lost = output_error = note = ""
+def _run_units(
+    todo: list[RunSpec], outcome: SweepOutcome, on_rows, bar: Progress, *, scheduler: str | None, workers: int, max_batch: int, vary: tuple
+) -> None:
+    """Run ``todo`` here or on a Dask cluster, ``on_rows`` taking every finished batch; an interrupt, a
+    lost cluster or a failed write ends it, said in ``outcome`` (the rows handed over so far stand)."""
     cluster = None
     try:
         if todo:
@@ -173,42 +146,18 @@ def run_sweep(
                 from .dask_runner import WorkersLost, connect
 
                 cluster = connect(scheduler)  # ClusterRefused: nothing run, nothing written
-                note = cluster.note
+                outcome.note = cluster.note
                 try:
                     cluster.execute(todo, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
                 except WorkersLost as exc:  # and SchedulerLost: keep what came back
-                    interrupted, lost = True, f"{exc.status}: {exc}"
+                    outcome.interrupted, outcome.lost = True, f"{exc.status}: {exc}"
             else:
                 execute(todo, workers=workers, max_batch=max_batch, on_rows=on_rows, progress=bar, vary=vary)
     except KeyboardInterrupt:
-        interrupted = True
+        outcome.interrupted = True
     except WriteFailed as exc:  # the rows of that batch are not in the file: the sweep stops here
-        output_error = str(exc)
+        outcome.output_error = str(exc)
     finally:
         bar.close()
         if cluster is not None:
             cluster.close()
-    wall = time.perf_counter() - start
-    if stream is not None:
-        with interrupts_deferred():
-            if output_error:
-                stream.abort()
-            else:
-                try:
-                    stream.commit()
-                except WriteFailed as exc:
-                    output_error = str(exc)
-    elif out is not None and not output_error:
-        part = part_path(out)
-        try:
-            with interrupts_deferred():
-                if rows or not interrupted:
-                    write_rows(rows, part, fmt, vary)
-                if not interrupted:
-                    os.replace(part, target.final)  # onto a symlink's target: the link stays
-        except WriteFailed as exc:
-            output_error = str(exc)
-    return SweepOutcome(
-        rows=sorted(rows, key=lambda r: r["run"]), planned=len(specs), resumed=len(done), interrupted=interrupted, wall_s=wall,
-        out=out, lost=lost, output_error=output_error, note=note,
-    )  # fmt: skip
