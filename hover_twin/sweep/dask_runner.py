@@ -268,77 +268,32 @@ class DaskSweep:
         """Run ``specs`` on the cluster; ``on_rows`` sees the rows of every finished unit, once each.
         Raises WorkersLost, SchedulerLost or VersionRefused (the rows reported so far stand)."""
         from distributed import as_completed
-        from distributed.client import FutureCancelledError
-
-        try:
-            from distributed.scheduler import KilledWorker
-        except ImportError:  # pragma: no cover
-            from distributed import KilledWorker
 
         client = self.client
-        workers = self.nthreads()
-        units = _units(specs, max(1, units_per_worker * len(workers)), max_batch)
-        token = uuid.uuid4().hex[:8]
-        pending: dict[str, list[RunSpec]] = {}
-        futures = []
-        for unit in units:
-            key = f"hover-twin-unit-{unit[0].plan_hash or 'x'}-{unit[0].index}-{token}"
-            futures.append(client.submit(run_unit_remote, list(unit), tuple(vary), self.versions, key=key, pure=False))
-            pending[key] = list(unit)
+        units = _units(specs, max(1, units_per_worker * len(self.nthreads())), max_batch)
+        pending, futures = self._submit(units, vary)
         done = as_completed(futures, loop=client.loop)
         rows: list[dict] = []
         seen: set[int] = set()
         fetches: dict[str, int] = {}
-        next_ping = time.monotonic() + PING_EVERY_S
-        no_worker_since = None
+        watch = _Liveness(self)
         try:
             while pending:
                 batch = done.next_batch(block=False)
                 if not batch:
-                    now = time.monotonic()
-                    if now >= next_ping:
-                        workers = self.nthreads()
-                        no_worker_since = None if workers else (no_worker_since or now)
-                        if no_worker_since is not None and now - no_worker_since > NO_WORKER_S:
-                            raise WorkersLost(f"{self.address}: no worker for {NO_WORKER_S:g} s, {len(pending)} units left")
-                        next_ping = time.monotonic() + PING_EVERY_S
+                    watch.check(len(pending))
                     time.sleep(0.02)
                     continue
                 for future in batch:
                     unit = pending.pop(future.key, None)
                     if unit is None:  # never twice
                         continue
-                    span = f"runs {unit[0].index}..{unit[-1].index}"
-                    if future.status == "cancelled":
-                        try:
-                            future.result()
-                        except Exception as exc:  # FutureCancelledError
-                            self._cancelled(span, exc)
-                    if future.status == "error":
-                        exc = future.exception()
-                        if isinstance(exc, ClusterRefused):
-                            raise type(exc)(str(exc))
-                        if isinstance(exc, KilledWorker):
-                            raise WorkersLost(
-                                f"{self.address}: the unit of {span} lost its worker too often (distributed.scheduler.allowed-failures): {exc}"
-                            )
-                        future.result()  # the worker's exception, with its traceback
-                    try:
-                        unit_rows = future.result(timeout=FETCH_TIMEOUT_S)
-                    except FutureCancelledError as exc:  # cancelled after its status was read (the scheduler went meanwhile)
-                        self._cancelled(span, exc)
-                    except (OSError, TimeoutError) as exc:  # CommClosedError: the scheduler, or the worker holding the rows, gone
-                        self.nthreads()  # SchedulerLost if it is the scheduler
-                        fetches[future.key] = fetches.get(future.key, 0) + 1
-                        if fetches[future.key] > FETCH_TRIES:
-                            raise WorkersLost(f"{self.address}: the rows of {span} could not be fetched: {_one_line(exc)}") from None
-                        pending[future.key] = unit  # the cluster recomputes rows it lost: wait for them again
+                    unit_rows = self._fetch(future, unit, fetches)
+                    if unit_rows is None:  # the cluster recomputes rows it lost: wait for them again
+                        pending[future.key] = unit
                         done.add(future)
                         continue
-                    runs = [r["run"] for r in unit_rows]
-                    if runs != [s.index for s in unit] or seen & set(runs):
-                        raise WorkersLost(f"{self.address}: the unit of {span} came back with rows of other runs")  # pragma: no cover
-                    seen.update(runs)
+                    _check_runs(self.address, unit, unit_rows, seen)
                     rows.extend(unit_rows)
                     if progress is not None:
                         progress.add(periods=sum(s.config.n_periods for s in unit), runs=len(unit_rows))
@@ -351,6 +306,83 @@ class DaskSweep:
                 except Exception:
                     pass
         return rows
+
+    def _submit(self, units: list[list[RunSpec]], vary: tuple) -> tuple[dict[str, list[RunSpec]], list]:
+        """One task per unit, under a key of its own (plan, first run, this call); (units by key, futures)."""
+        token = uuid.uuid4().hex[:8]
+        pending: dict[str, list[RunSpec]] = {}
+        futures = []
+        for unit in units:
+            key = f"hover-twin-unit-{unit[0].plan_hash or 'x'}-{unit[0].index}-{token}"
+            futures.append(self.client.submit(run_unit_remote, list(unit), tuple(vary), self.versions, key=key, pure=False))
+            pending[key] = list(unit)
+        return pending, futures
+
+    def _fetch(self, future, unit: list[RunSpec], fetches: dict[str, int]) -> list[dict] | None:
+        """The rows of a finished unit; None if they were lost on the way (the cluster computes them again;
+        ``fetches`` counts the tries). Raises the cluster's faults as WorkersLost, SchedulerLost,
+        VersionRefused, and a worker's own exception with its traceback."""
+        from distributed.client import FutureCancelledError
+
+        try:
+            from distributed.scheduler import KilledWorker
+        except ImportError:  # pragma: no cover
+            from distributed import KilledWorker
+
+        span = f"runs {unit[0].index}..{unit[-1].index}"
+        if future.status == "cancelled":
+            try:
+                future.result()
+            except Exception as exc:  # FutureCancelledError
+                self._cancelled(span, exc)
+        if future.status == "error":
+            exc = future.exception()
+            if isinstance(exc, ClusterRefused):
+                raise type(exc)(str(exc))
+            if isinstance(exc, KilledWorker):
+                raise WorkersLost(
+                    f"{self.address}: the unit of {span} lost its worker too often (distributed.scheduler.allowed-failures): {exc}"
+                )
+            future.result()  # the worker's exception, with its traceback
+        try:
+            return future.result(timeout=FETCH_TIMEOUT_S)
+        except FutureCancelledError as exc:  # cancelled after its status was read (the scheduler went meanwhile)
+            self._cancelled(span, exc)
+        except (OSError, TimeoutError) as exc:  # CommClosedError: the scheduler, or the worker holding the rows, gone
+            self.nthreads()  # SchedulerLost if it is the scheduler
+            fetches[future.key] = fetches.get(future.key, 0) + 1
+            if fetches[future.key] > FETCH_TRIES:
+                raise WorkersLost(f"{self.address}: the rows of {span} could not be fetched: {_one_line(exc)}") from None
+            return None
+
+
+class _Liveness:
+    """While units wait: the scheduler asked every :data:`PING_EVERY_S` (SchedulerLost without an answer),
+    WorkersLost after :data:`NO_WORKER_S` without any worker."""
+
+    def __init__(self, cluster: DaskSweep):
+        self.cluster = cluster
+        self.next_ping = time.monotonic() + PING_EVERY_S
+        self.no_worker_since: float | None = None
+
+    def check(self, units_left: int) -> None:
+        now = time.monotonic()
+        if now < self.next_ping:
+            return
+        workers = self.cluster.nthreads()
+        self.no_worker_since = None if workers else (self.no_worker_since or now)
+        if self.no_worker_since is not None and now - self.no_worker_since > NO_WORKER_S:
+            raise WorkersLost(f"{self.cluster.address}: no worker for {NO_WORKER_S:g} s, {units_left} units left")
+        self.next_ping = time.monotonic() + PING_EVERY_S
+
+
+def _check_runs(address: str, unit: list[RunSpec], unit_rows: list[dict], seen: set[int]) -> None:
+    """The rows of ``unit`` are its runs', in order, and none came before (``seen``, updated)."""
+    runs = [r["run"] for r in unit_rows]
+    if runs != [s.index for s in unit] or seen & set(runs):
+        span = f"runs {unit[0].index}..{unit[-1].index}"
+        raise WorkersLost(f"{address}: the unit of {span} came back with rows of other runs")  # pragma: no cover
+    seen.update(runs)
 
 
 def check_address(address: str) -> str:
