@@ -133,8 +133,9 @@ def _as_request(request: SweepRequest | RunConfig, settings: SweepSettings | Non
 
 
 def _run_units(
-    todo: list[RunSpec], outcome: SweepOutcome, on_rows, bar: Progress, *, scheduler: str | None, workers: int, max_batch: int, vary: tuple
-) -> None:
+    todo: list[RunSpec], outcome: SweepOutcome, on_rows, bar: Progress, *, scheduler: str | None, workers: int, max_batch: int,
+    vary: tuple,
+) -> None:  # fmt: skip
     """Run ``todo`` here or on a Dask cluster, ``on_rows`` taking every finished batch; an interrupt, a
     lost cluster or a failed write ends it, said in ``outcome`` (the rows handed over so far stand)."""
     cluster = None

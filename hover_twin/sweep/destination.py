@@ -39,7 +39,9 @@ class SweepOutput:
         return self.target is not None and self.target.streamed
 
     @classmethod
-    def open(cls, out: Path | str | None, vary: tuple[Axis, ...] = (), *, resume: bool = False, plan_hash: str = "", planned: int = 0) -> "SweepOutput":
+    def open(
+        cls, out: Path | str | None, vary: tuple[Axis, ...] = (), *, resume: bool = False, plan_hash: str = "", planned: int = 0
+    ) -> "SweepOutput":
         """Check ``out`` before any run (OutputError: nothing written), take back the rows of an earlier
         run of the same plan (``resume``; runs below ``planned``), and open a stream with its header."""
         if out is None:
@@ -75,7 +77,9 @@ class SweepOutput:
         existing = read_rows(source, self.vary)
         foreign = {r["plan_hash"] for r in existing} - {plan_hash}
         if foreign:
-            raise OutputError(f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario, --controller or --vary differ)")
+            raise OutputError(
+                f"--resume: {source} was written by a different sweep (config, [sweep], --ics, --angles, --scenario, --controller or --vary differ)"
+            )
         by_run = {r["run"]: r for r in existing}
         return [by_run[i] for i in sorted(by_run) if i < planned]
 
