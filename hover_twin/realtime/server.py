@@ -169,9 +169,7 @@ class Server:
         self.budget_s = 0.5 * dt if budget_s is None else float(budget_s)
         if not (self.budget_s > 0 and math.isfinite(self.budget_s)):
             raise ValueError(f"budget: expected a finite time > 0, got {budget_s!r}")
-        warm = Lanes(config, 1, OUTPUT_VOLTAGE, plant)  # compile the step before any deadline: one period of a throwaway lane
-        warm.reset(0, config)
-        period.step_one(0, *warm.args, np.zeros(4))
+        self._warm_up(plant)
         self.lanes = Lanes(config, 1, OUTPUT_VOLTAGE, plant, keep_rows=True)
         self.lanes.reset(0, config)
         self.signal_names = self.lanes.signal_names
@@ -185,6 +183,12 @@ class Server:
         self.status: ExitStatus | None = None
         self.message = ""
         self._pack_state(0, RUNNING)  # compiled here too
+
+    def _warm_up(self, plant: Plant) -> None:
+        """Compile the step before any deadline: one period of a throwaway lane."""
+        warm = Lanes(self.config, 1, OUTPUT_VOLTAGE, plant)
+        warm.reset(0, self.config)
+        period.step_one(0, *warm.args, np.zeros(4))
 
     @property
     def rows(self) -> int:
@@ -235,121 +239,159 @@ class Server:
             sys.setswitchinterval(previous_switch)
 
     def _run(self, feed, stop) -> tuple[ExitStatus, str]:
-        config, lanes, stats = self.config, self.lanes, self.stats
-        dt = config.rates.control_dt
-        dt_ns, budget_ns = dt * 1e9, int(round(self.budget_s * 1e9))
-        chunk = lanes.chunk
-        sock, peer, packet, state_buffer = self.sock, self.peer, self.packet, self.state_buffer
-        action, counters = self.action, lanes.counters
-        step, args = period.step_one, (0, *lanes.args)
-        rows_table, q_des_table = lanes.rows[0], lanes.q_des[0]
-        lateness_us, latency_us, late = np.zeros(chunk), np.full(chunk, math.nan), np.zeros(chunk)
-        timing = (lateness_us, latency_us, late)
-        hist_lateness, hist_latency, dropped = stats.lateness, stats.latency, stats.dropped
-        perf_ns, sleep, unpack = time.perf_counter_ns, time.sleep, COMMAND.unpack_from
-        rlist = [sock]
-        newest = -1  # period of the newest command taken
-        status, message = None, ""
+        """The paced loop, one period a turn: at its deadline send the state, wait for its command, step it."""
+        k = self._start()
+        while True:
+            ended = self._stopped(k, feed, stop)
+            if ended is not None:
+                break
+            deadline = self.t0 + int(k * self.dt_ns)
+            start = self._wait_until(deadline)
+            sent = self._send_state()
+            got = self._wait_for_command(k, sent, deadline + self.budget_ns, stop)
+            self._count(k, start - deadline, got)
+            ended = self._step(feed)
+            if ended is not None:
+                break
+            k = self.rows
+        return self._finish(feed, *ended)
+
+    def _start(self) -> int:
+        """The run's clock and its chunk of timing figures (period-start lateness, command latency, late
+        flag: handed to the outputs with the rows); the state packet of the first period. Returns it."""
+        dt = self.config.rates.control_dt
+        self.dt, self.dt_ns, self.budget_ns = dt, dt * 1e9, int(round(self.budget_s * 1e9))
+        chunk = self.lanes.chunk
+        self.timing = np.zeros(chunk), np.full(chunk, math.nan), np.zeros(chunk)
+        self.newest = -1  # period of the newest command taken
+        self.readable = [self.sock]  # of select.select: built once, not per period
+        self.step_args = (0, *self.lanes.args)
         k = self.rows
         self._pack_state(k, RUNNING)
-        cpu0 = time.process_time()
-        t0 = perf_ns()
+        self.cpu0 = time.process_time()
+        self.t0 = time.perf_counter_ns()
+        return k
+
+    def _stopped(self, k: int, feed, stop) -> tuple[ExitStatus, str] | None:
+        """(status, message) if the run ends before period k: a signal, or an output that failed."""
+        if stop:
+            return interrupted(k, self.dt)
+        if feed is not None and feed.error is not None:
+            return ExitStatus.OUTPUT_ERROR, str(feed.error)
+        return None
+
+    @staticmethod
+    def _wait_until(deadline: int) -> int:
+        """Sleep until shortly before ``deadline`` (perf_counter_ns), spin to it; the time it ended."""
+        perf_ns = time.perf_counter_ns
+        remaining = deadline - perf_ns()
+        if remaining > SPIN_NS:
+            time.sleep((remaining - SPIN_NS) * 1e-9)
+        while perf_ns() < deadline:
+            pass
+        return perf_ns()
+
+    def _send_state(self) -> int:
+        """The state packet prepared for this period, to the peer; the time it went."""
+        try:
+            self.sock.sendto(self.state_buffer, self.peer)
+        except OSError:  # the peer's port is closed for now (ICMP): the period goes on without it
+            pass
+        return time.perf_counter_ns()
+
+    def _wait_for_command(self, k: int, sent: int, budget_end: int, stop) -> bool:
+        """Take in every packet that came until period k's command does or the budget ends (True: it came).
+        A newer command than any before sets the voltages held from now on."""
+        sock, peer, packet, action, stats = self.sock, self.peer, self.packet, self.action, self.stats
+        dropped, hist_latency, latency_us = stats.dropped, stats.latency, self.timing[1]
+        perf_ns, unpack, t0, dt_ns = time.perf_counter_ns, COMMAND.unpack_from, self.t0, self.dt_ns
+        rlist = self.readable
+        newest = self.newest
+        got = False
         while True:
-            if stop:
-                status, message = interrupted(k, dt)
-                break
-            if feed is not None and feed.error is not None:
-                status, message = ExitStatus.OUTPUT_ERROR, str(feed.error)
-                break
-            deadline = t0 + int(k * dt_ns)
-            remaining = deadline - perf_ns()
-            if remaining > SPIN_NS:
-                sleep((remaining - SPIN_NS) * 1e-9)
-            while perf_ns() < deadline:
-                pass
-            start = perf_ns()
-            try:
-                sock.sendto(state_buffer, peer)
-            except OSError:  # the peer's port is closed for now (ICMP): the period goes on without it
-                pass
-            sent = perf_ns()
-            # the command of period k, until the budget; every packet that came is taken in
-            got = False
-            budget_end = deadline + budget_ns
             while True:
-                while True:
-                    try:
-                        n, address = sock.recvfrom_into(packet)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:  # an ICMP error of an earlier send: not a packet
-                        continue
-                    received = perf_ns()
-                    if address != peer:
-                        dropped["sender"] += 1
-                        continue
-                    if n != COMMAND_SIZE:
-                        dropped["size"] += 1
-                        continue
-                    magic, j, v1, v2, v3, v4 = unpack(packet)
-                    if magic != COMMAND_MAGIC:
-                        dropped["magic"] += 1
-                        continue
-                    if j == HELLO:
-                        continue  # the client's hello, repeated before it saw the first state
-                    if j > k or j <= newest:
-                        dropped["period"] += 1
-                        continue
-                    newest = j
-                    action[0], action[1], action[2], action[3] = v1, v2, v3, v4
-                    if j == k:
-                        got = True
-                        hist_latency.add(received - sent)
-                        latency_us[k - counters[0, period.BASE]] = (received - sent) * 1e-3
-                    else:  # the command of an earlier period, after its budget: held from now on
-                        stats.late_arrivals += 1
-                        hist_latency.add(received - (t0 + int(j * dt_ns)))
-                if got or stop:
+                try:
+                    n, address = sock.recvfrom_into(packet)
+                except (BlockingIOError, InterruptedError):
                     break
-                wait_ns = budget_end - perf_ns()
-                if wait_ns <= 0:
-                    break
-                select.select(rlist, (), (), min(wait_ns * 1e-9, SELECT_SLICE_S))
-            r = k - counters[0, period.BASE]
-            hist_lateness.add(start - deadline)
-            lateness_us[r] = (start - deadline) * 1e-3
-            if got:
-                stats.on_time += 1
-                late[r] = 0.0
-            else:
-                stats.held += 1
-                late[r] = 1.0
-                latency_us[r] = math.nan
-            code = step(*args, action)
-            k = self.rows
-            stats.periods = k
-            if code == period.RUNNING:
-                self._pack_state(k, RUNNING)
-                continue
-            if code == period.REFILL:
-                if feed is not None:
-                    feed.put(int(counters[0, period.BASE]), rows_table[:chunk], q_des_table[:chunk], timing)
-                lanes.refill(0)
-                latency_us[:] = math.nan
-                clock = lanes.clock_fault(0)
-                if clock is not None:
-                    status, message = clock
-                    break
-                self._pack_state(k, RUNNING)
-                continue
-            status, message = lanes.status(0)  # TERMINATED (a fault) or TRUNCATED (the end of the run)
-            break
-        stats.wall_s = (perf_ns() - t0) * 1e-9
-        stats.cpu_s = time.process_time() - cpu0
+                except OSError:  # an ICMP error of an earlier send: not a packet
+                    continue
+                received = perf_ns()
+                if address != peer:
+                    dropped["sender"] += 1
+                    continue
+                if n != COMMAND_SIZE:
+                    dropped["size"] += 1
+                    continue
+                magic, j, v1, v2, v3, v4 = unpack(packet)
+                if magic != COMMAND_MAGIC:
+                    dropped["magic"] += 1
+                    continue
+                if j == HELLO:
+                    continue  # the client's hello, repeated before it saw the first state
+                if j > k or j <= newest:
+                    dropped["period"] += 1
+                    continue
+                newest = self.newest = j
+                action[0], action[1], action[2], action[3] = v1, v2, v3, v4
+                if j == k:
+                    got = True
+                    hist_latency.add(received - sent)
+                    latency_us[k - self.lanes.counters[0, period.BASE]] = (received - sent) * 1e-3
+                else:  # the command of an earlier period, after its budget: held from now on
+                    stats.late_arrivals += 1
+                    hist_latency.add(received - (t0 + int(j * dt_ns)))
+            if got or stop:
+                return got
+            wait_ns = budget_end - perf_ns()
+            if wait_ns <= 0:
+                return got
+            select.select(rlist, (), (), min(wait_ns * 1e-9, SELECT_SLICE_S))
+
+    def _count(self, k: int, lateness_ns: int, got: bool) -> None:
+        """Period k's figures: its start's lateness, whether it runs on its own command or held voltages."""
+        stats, (lateness_us, latency_us, late) = self.stats, self.timing
+        r = k - self.lanes.counters[0, period.BASE]
+        stats.lateness.add(lateness_ns)
+        lateness_us[r] = lateness_ns * 1e-3
+        if got:
+            stats.on_time += 1
+            late[r] = 0.0
+        else:
+            stats.held += 1
+            late[r] = 1.0
+            latency_us[r] = math.nan
+
+    def _step(self, feed) -> tuple[ExitStatus, str] | None:
+        """Run the period with the newest command's voltages; at the end of a chunk hand its rows to the
+        outputs and draw the next. (status, message) if the run ended, else the next state packet is ready."""
+        lanes = self.lanes
+        code = period.step_one(*self.step_args, self.action)
+        k = self.rows
+        self.stats.periods = k
+        if code == period.REFILL:
+            self._hand_rows(feed, lanes.chunk)
+            lanes.refill(0)
+            self.timing[1][:] = math.nan
+            clock = lanes.clock_fault(0)
+            if clock is not None:
+                return clock
+        elif code != period.RUNNING:
+            return lanes.status(0)  # TERMINATED (a fault) or TRUNCATED (the end of the run)
+        self._pack_state(k, RUNNING)
+        return None
+
+    def _hand_rows(self, feed, m: int) -> None:
+        """The chunk's first ``m`` rows and their timing figures to the outputs (if there are any)."""
         if feed is not None:
-            base = int(counters[0, period.BASE])
-            m = self.rows - base
-            feed.put(base, rows_table[:m], q_des_table[:m], timing)
+            lanes = self.lanes
+            feed.put(int(lanes.counters[0, period.BASE]), lanes.rows[0][:m], lanes.q_des[0][:m], self.timing)
+
+    def _finish(self, feed, status: ExitStatus, message: str) -> tuple[ExitStatus, str]:
+        """The run's wall and CPU time; the rows of the last, partial chunk to the outputs."""
+        self.stats.wall_s = (time.perf_counter_ns() - self.t0) * 1e-9
+        self.stats.cpu_s = time.process_time() - self.cpu0
+        self._hand_rows(feed, self.rows - int(self.lanes.counters[0, period.BASE]))
         self.status, self.message = status, message
         return status, message
 
