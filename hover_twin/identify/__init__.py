@@ -8,6 +8,7 @@ One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CS
   (:mod:`hover_twin.core.open_loop`), the encoders' expected reading, the residual;
 - :mod:`.fitting`: the open-loop fit: least_squares in two stages, 95 % intervals from the Jacobian;
 - :mod:`.closed_loop`: the closed-loop fit of a rig's log (its controller on its references);
+- :mod:`.plant_fit`: what both fits' results answer (:class:`PlantFit`);
 - :mod:`.report`: the printed report, Lambda and condition (43) of the fitted plant, the [plant] TOML;
 - :mod:`.overlay`: the Rerun recording of measured and re-simulated angles.
 """
@@ -23,6 +24,7 @@ from .fitting import MIN_WINDOW_S, WINDOW_S, FitError, FitResult, fit, min_durat
 from ..logs import LOG_COLUMNS, FlightLog, LogError, read_log
 from .log import check_excitation, check_sampling
 from .closed_loop import CLUSTER_S, ClosedLoopFit, fit_closed_loop
+from .plant_fit import PlantFit
 from .parameters import DEFAULT_KEYS, FITTABLE, RIG_KEYS, ROLL_PITCH_KEYS, YAW_KEYS, FitKeyError, parse_keys
 from .identification import Identification, format_report, identification, plant_toml, relative_half_width, report_dict
 from .selection import Selection, select
@@ -47,6 +49,7 @@ __all__ = [
     "FitError",
     "FitKeyError",
     "FitResult",
+    "PlantFit",
     "FlightLog",
     "Identification",
     "LogError",
@@ -107,7 +110,8 @@ def identify_plant(
     named in the selection). ``fit_s``: fit only the log's first seconds (the rest is then for ``compare
     --from``). ``also``: more logs of the same rig, fitted together with the first (closed loop).
     ``undetermined``: "refuse" a key whose 95 % interval exceeds +/-100 % of its magnitude (LogError), or
-    "drop" it, fit the others and list its components in :attr:`Identification.undetermined`."""
+    "drop" it, fit the others and list its components in :attr:`Identification.undetermined`.
+    ``model_path``: the MJCF model of the twin (either method)."""
     log = path if isinstance(path, FlightLog) else read_log(path)
     others = tuple(a if isinstance(a, FlightLog) else read_log(a) for a in also)
     method = method or default_method(log)
@@ -120,7 +124,7 @@ def identify_plant(
         if method != "closed-loop" or others:
             raise FitKeyError("fit keys 'auto' selects keys by closed-loop prediction on one log: it needs the closed-loop method")
         check_log(log, config, RIG_KEYS, window_s, method)
-        sel = select(log, config, progress=progress)
+        sel = select(log, config, progress=progress, model_path=model_path)
         fit_ = sel.best.full
         return identification(log, config, fit_, tuple(sorted(fit_.parameterization.fixed)), sel)
     for each in (log, *others):
@@ -128,7 +132,7 @@ def identify_plant(
     dropped: tuple[str, ...] = ()
     while True:
         if method == "closed-loop":
-            result = fit_closed_loop(log, config, keys, also=others)
+            result = fit_closed_loop(log, config, keys, also=others, model_path=model_path)
         else:
             result = fit(log, config, keys, window_s=window_s, model_path=model_path)
         rel = relative_half_width(result)

@@ -33,8 +33,10 @@ from .. import quat
 from ..compare.comparison import replay_config
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, PlantParams, RunConfig
+from ..plant import DEFAULT_MODEL, Plant, cached_plant
 from ..core.simulation import simulate
-from .fitting import FitError, FittedKeys, _inverse, errors_of
+from .fitting import FitError, _inverse, errors_of
+from .plant_fit import PlantFit
 from .parameters import Parameterization
 from .blas import single_threaded_blas
 
@@ -58,7 +60,9 @@ START = {
 
 
 @dataclass
-class ClosedLoopFit(FittedKeys):
+class ClosedLoopFit(PlantFit):
+    """A closed-loop fit: the rig's controller on the log's references, one run from the log's first attitude."""
+
     parameterization: Parameterization
     plant: PlantParams
     estimate: np.ndarray
@@ -72,22 +76,40 @@ class ClosedLoopFit(FittedKeys):
     rms_base_deg: float
     rms_base_axis_deg: np.ndarray
     fit_s: float  # the part of the log fitted, from its start
-    replayed_deg: np.ndarray  # (n, 3) the twin's encoder angles with the fitted plant
+    replayed: np.ndarray  # (n, 3) the twin's angles with the fitted plant, deg (read it with replayed_deg())
     evaluations: int  # closed-loop runs
     wall_time_s: float
     message: str
     method: str = "closed-loop"
     dof: int = 1  # of the intervals' t-quantile: blocks - 1
 
+    @property
+    def replay_periods(self) -> tuple[int, int]:
+        return 0, self.replayed.shape[0]
+
+    @property
+    def replay_starts(self) -> np.ndarray:
+        return np.zeros(1, dtype=np.int64)
+
+    def replayed_deg(self) -> np.ndarray:
+        return self.replayed.copy()
+
 
 class ClosedLoopProblem:
     """Residuals of plant factor vectors, run as one batch of closed loops."""
 
     def __init__(
-        self, log: FlightLog, config: RunConfig, parameterization: Parameterization, fit_s: float, fitted: np.ndarray | None = None
+        self,
+        log: FlightLog,
+        config: RunConfig,
+        parameterization: Parameterization,
+        fit_s: float,
+        fitted: np.ndarray | None = None,
+        model_path=DEFAULT_MODEL,
     ):
         self.log = log
         self.p = parameterization
+        self.model_path = model_path  # the MJCF model every run of the fit compiles
         self.config = replay_config(config, log)
         periods = int(round(min(fit_s, log.n * log.dt) * config.rates.control_hz))
         if fitted is not None:  # the periods whose residuals count: the replay runs to the last of them
@@ -104,8 +126,12 @@ class ClosedLoopProblem:
         self.evaluations = 0
         self._cache: dict[bytes, np.ndarray] = {}
 
+    def plant_of(self, config: RunConfig) -> Plant:
+        return cached_plant(config.plant, config.rates, self.model_path)
+
     def replay(self, plant: PlantParams):
-        return simulate(dataclasses.replace(self.config, plant=plant))
+        config = dataclasses.replace(self.config, plant=plant)
+        return simulate(config, plant=self.plant_of(config))
 
     def residuals(self, xs: list[np.ndarray]) -> list[np.ndarray]:
         from ..core.batch import run_batch
@@ -120,7 +146,7 @@ class ClosedLoopProblem:
                 self._cache[x.tobytes()] = np.full(self.periods * 3, np.inf)
         if configs:
             self.evaluations += len(configs)
-            for x, result in zip(slots, run_batch(configs)):
+            for x, result in zip(slots, run_batch(configs, plants=[self.plant_of(c) for c in configs])):
                 self._cache[x.tobytes()] = self._residual(result.euler_deg)
         return [self._cache[x.tobytes()] for x in xs]
 
@@ -225,6 +251,7 @@ def fit_closed_loop(
     start: np.ndarray | None = None,
     steps: tuple[float, ...] = STEPS,
     max_iterations: int = MAX_ITERATIONS,
+    model_path=DEFAULT_MODEL,
 ) -> ClosedLoopFit:
     """Fit ``keys`` of ``config.plant`` to the log's angles in closed loop over its first ``fit_s`` seconds
     (and to those of the logs ``also``, together: :mod:`.joint`).
@@ -232,7 +259,7 @@ def fit_closed_loop(
     ``fitted``: a boolean per period of the log, the periods whose residuals count (blocked cross-validation
     fits some parts and holds out the others; the replay runs from the log's start through all of them).
     ``start``: first factors (e.g. a fit's on the whole log), ``steps``: the finite-difference steps of the stages,
-    ``max_iterations``: of each stage."""
+    ``max_iterations``: of each stage; ``model_path``: the MJCF model of the twin's runs (as ``hover-twin run --model``)."""
     from .joint import closed_loop_problem
 
     t0 = time.perf_counter()
@@ -240,9 +267,9 @@ def fit_closed_loop(
     if fitted is not None:
         if also:
             raise ValueError("fit_closed_loop: a mask of the periods fitted is for one log, not with also")
-        problem = ClosedLoopProblem(log, config, p, fit_s, fitted)
+        problem = ClosedLoopProblem(log, config, p, fit_s, fitted, model_path)
     else:
-        problem = closed_loop_problem((log, *also), config, p, fit_s)
+        problem = closed_loop_problem((log, *also), config, p, fit_s, model_path)
     lo, hi = p.bounds()
     x0 = np.clip(start_factors(p) if start is None else start, lo + 1e-9, hi - 1e-9)
     base = problem.residuals([np.clip(p.initial(), lo, hi)])[0].reshape(-1, 3)
@@ -283,7 +310,7 @@ def fit_closed_loop(
         rms_base_deg=float(np.sqrt(np.mean(base**2))),
         rms_base_axis_deg=np.sqrt(np.mean(base**2, axis=0)),
         fit_s=problem.periods * config.rates.control_dt,
-        replayed_deg=replayed,
+        replayed=replayed,
         evaluations=problem.evaluations,
         wall_time_s=time.perf_counter() - t0,
         message=f"{message} ({iterations} iterations)",

@@ -52,6 +52,7 @@ from ..plant import DEFAULT_MODEL
 from .blas import single_threaded_blas
 from ..logs import FlightLog
 from .parameters import Parameterization
+from .plant_fit import PlantFit
 from .rollout import N_LOCAL, Windows
 
 SHORT_WINDOW_S = 0.5  # stage 1
@@ -77,24 +78,10 @@ def min_duration_s(window_s: float = WINDOW_S) -> float:
     return LEAD_IN_S + MIN_WINDOWS * window_s
 
 
-class FittedKeys:
-    """What both fits' results answer: the fitted components' names and their 95 % intervals."""
-
-    parameterization: Parameterization
-    estimate: np.ndarray
-    half_width: np.ndarray
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return self.parameterization.names
-
-    @property
-    def interval(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.estimate - self.half_width, self.estimate + self.half_width
-
-
 @dataclass
-class FitResult(FittedKeys):
+class FitResult(PlantFit):
+    """An open-loop fit (multiple shooting): the windows of the log, each replayed from its own fitted state."""
+
     parameterization: Parameterization
     plant: PlantParams  # the base plant with the fitted keys at their estimates
     estimate: np.ndarray  # fitted values, physical units
@@ -116,6 +103,19 @@ class FitResult(FittedKeys):
     message: str
     method: str = "open-loop"
     dof: int = 1  # of the intervals' t-quantile: windows - 1
+
+    @property
+    def fit_s(self) -> float:
+        """The whole log (its windows tile it after the lead-in)."""
+        return self.windows.log.duration_s
+
+    @property
+    def replay_periods(self) -> tuple[int, int]:
+        return self.windows.lead_in, self.windows.end
+
+    @property
+    def replay_starts(self) -> np.ndarray:
+        return self.windows.starts
 
     def replayed_deg(self) -> np.ndarray:
         """(n_periods, 3) the windows' replayed angles with the fitted plant, yaw wrapped to (-180, 180]."""

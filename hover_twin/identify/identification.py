@@ -13,8 +13,9 @@ from .. import controllers
 from ..config import build_config, to_toml
 from ..controllers.paper_gains import GainAnalysis, analyse, format_analysis
 from ..params import RunConfig
-from .fitting import LEVEL, FitResult
+from .fitting import LEVEL
 from .parameters import ADDITIVE, FITTABLE
+from .plant_fit import PlantFit
 from ..logs import FlightLog
 from .selection import Selection, format_selection, selection_dict
 
@@ -26,7 +27,7 @@ class Identification:
     log: FlightLog
     base: RunConfig
     fitted: RunConfig
-    result: FitResult
+    result: PlantFit  # a FitResult (open loop) or a ClosedLoopFit
     undetermined: tuple[str, ...] = ()  # components the log did not determine (their keys left out of the fit)
     selection: Selection | None = None  # the cross-validation that chose the keys (identify --fit auto)
 
@@ -48,7 +49,7 @@ class Identification:
 
 
 def identification(
-    log: FlightLog, base: RunConfig, result: FitResult, undetermined: tuple[str, ...] = (), selection: Selection | None = None
+    log: FlightLog, base: RunConfig, result: PlantFit, undetermined: tuple[str, ...] = (), selection: Selection | None = None
 ) -> Identification:
     return Identification(
         log=log, base=base, fitted=dataclasses.replace(base, plant=result.plant), result=result, undetermined=undetermined, selection=selection
@@ -199,7 +200,7 @@ def report_dict(ident: Identification) -> dict:
         "log": log_summary(ident.log),
         "method": r.method,
         "controller": ident.base.controller.name,
-        "fit_s": getattr(r, "fit_s", ident.log.duration_s),
+        "fit_s": r.fit_s,
         "keys": [
             {"name": n, "unit": u, "estimate": e, "half_width_95": h, "interval_95": [e - h, e + h], "base": b, "std_error": s}
             for n, u, e, h, b, s in zip(r.names, p.units, r.estimate, r.half_width, p.values(ident.base.plant), r.std_error)
@@ -219,7 +220,7 @@ def report_dict(ident: Identification) -> dict:
     return out
 
 
-def relative_half_width(result: FitResult) -> np.ndarray:
+def relative_half_width(result: PlantFit) -> np.ndarray:
     """Each 95 % half width against its key's magnitude (the estimate; for a key whose ideal value is 0,
     at least its typical scale: a friction of 0.0001 +/- 0.0003 N m is determined, to be about 0)."""
     magnitude = result.parameterization.magnitudes(result.estimate)

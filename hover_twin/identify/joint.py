@@ -16,6 +16,7 @@ import numpy as np
 
 from ..logs import FlightLog
 from ..params import RunConfig
+from ..plant import DEFAULT_MODEL
 from .closed_loop import ClosedLoopProblem
 from .parameters import Parameterization
 
@@ -23,10 +24,12 @@ from .parameters import Parameterization
 class JointProblem(ClosedLoopProblem):
     """The residuals of several logs, concatenated; the rest (Jacobian, fun) as for one log."""
 
-    def __init__(self, logs: Sequence[FlightLog], config: RunConfig, parameterization: Parameterization, fit_s: float):
-        self.parts = [ClosedLoopProblem(log, config, parameterization, fit_s) for log in logs]
+    def __init__(
+        self, logs: Sequence[FlightLog], config: RunConfig, parameterization: Parameterization, fit_s: float, model_path=DEFAULT_MODEL
+    ):
+        self.parts = [ClosedLoopProblem(log, config, parameterization, fit_s, model_path=model_path) for log in logs]
         first = self.parts[0]
-        self.log, self.p, self.config = first.log, parameterization, first.config
+        self.log, self.p, self.config, self.model_path = first.log, parameterization, first.config, model_path
         self.periods = sum(q.periods for q in self.parts)
         self.measured = np.concatenate([q.measured for q in self.parts])
         self.weight = np.concatenate([q.weight for q in self.parts])
@@ -40,5 +43,9 @@ class JointProblem(ClosedLoopProblem):
         return [np.concatenate([part[i] for part in parts]) for i in range(len(xs))]
 
 
-def closed_loop_problem(logs: Sequence[FlightLog], config: RunConfig, parameterization: Parameterization, fit_s: float) -> ClosedLoopProblem:
-    return ClosedLoopProblem(logs[0], config, parameterization, fit_s) if len(logs) == 1 else JointProblem(logs, config, parameterization, fit_s)
+def closed_loop_problem(
+    logs: Sequence[FlightLog], config: RunConfig, parameterization: Parameterization, fit_s: float, model_path=DEFAULT_MODEL
+) -> ClosedLoopProblem:
+    if len(logs) == 1:
+        return ClosedLoopProblem(logs[0], config, parameterization, fit_s, model_path=model_path)
+    return JointProblem(logs, config, parameterization, fit_s, model_path)

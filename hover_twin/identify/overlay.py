@@ -37,12 +37,8 @@ def write_overlay(ident: Identification, path: Path, report: str | None = None) 
     """An .rrd at ``path``, written to a temporary name beside it and renamed when complete."""
     r = ident.result
     dt = ident.base.rates.control_dt
-    if r.method == "closed-loop":  # one closed loop from the log's start
-        first, end, starts = 0, r.replayed_deg.shape[0], np.zeros(1, dtype=np.int64)
-        simulated = r.replayed_deg.copy()
-    else:
-        first, end, starts = r.windows.lead_in, r.windows.end, r.windows.starts
-        simulated = r.replayed_deg()
+    (first, end), starts = r.replay_periods, r.replay_starts  # windows (open loop), or one closed loop from the log's start
+    simulated = r.replayed_deg()
     t = np.arange(first, end) * dt
     measured = ident.log.angles_deg[first:end].copy()
     measured[:, 2] = np.degrees(wrap_angle(np.radians(measured[:, 2])))

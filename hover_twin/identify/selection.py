@@ -28,6 +28,7 @@ import numpy as np
 from ..compare.comparison import axis_difference, replay_config
 from ..logs import FlightLog, LogError
 from ..params import ParameterError, RunConfig
+from ..plant import DEFAULT_MODEL, cached_plant
 from ..core.simulation import simulate
 from .closed_loop import STEPS, ClosedLoopFit, fit_closed_loop, start_factors
 from .fitting import FitError
@@ -144,9 +145,12 @@ def _open_components(fit: ClosedLoopFit) -> list[tuple[str, str, tuple[bool, flo
     return out
 
 
-def held_out_rms(log: FlightLog, config: RunConfig, fit: ClosedLoopFit, part: tuple[float, float]) -> np.ndarray:
+def held_out_rms(
+    log: FlightLog, config: RunConfig, fit: ClosedLoopFit, part: tuple[float, float], model_path=DEFAULT_MODEL
+) -> np.ndarray:
     """The twin with ``fit``'s plant replayed in closed loop over the whole log: RMS per axis over ``part``."""
-    twin = simulate(dataclasses.replace(replay_config(config, log), plant=fit.plant))
+    replay = dataclasses.replace(replay_config(config, log), plant=fit.plant)
+    twin = simulate(replay, plant=cached_plant(replay.plant, replay.rates, model_path))
     n = min(twin.euler_meas_deg.shape[0], log.n)
     d = axis_difference(twin.euler_meas_deg[:n], log.angles_deg[:n])
     t = log.time_s[:n] - log.time_s[0]
@@ -172,6 +176,7 @@ def evaluate(
     cuts: tuple[tuple[float, float], ...],
     tick: Callable[[], None],
     parent: ClosedLoopFit | None = None,
+    model_path=DEFAULT_MODEL,
 ) -> Candidate:
     """Fit ``keys`` on the whole log (fixing what it leaves open; from ``parent``'s estimates), then once per
     part held out."""
@@ -186,7 +191,7 @@ def evaluate(
                 tick()
                 return Candidate(keys, joint, tuple(fixed), tuple(fixed.values()), None, (), time.perf_counter() - start,
                                  "the log determines none of its components")  # fmt: skip
-            full = fit_closed_loop(log, config, p, start=warm_start(p, full or parent))
+            full = fit_closed_loop(log, config, p, start=warm_start(p, full or parent), model_path=model_path)
             open_ = _open_components(full)
             if not open_:
                 break
@@ -201,8 +206,8 @@ def evaluate(
             fitted = ~((t >= part[0] - 1e-9) & (t < part[1] - 1e-9))
             fold = fit_closed_loop(log, config, full.parameterization, fitted=fitted,
                                    start=full.estimate / full.parameterization.scales(), steps=FOLD_STEPS,
-                                   max_iterations=FOLD_ITERATIONS)  # fmt: skip
-            folds.append(Fold(part, held_out_rms(log, config, fold, part), fold.rms_axis_deg))
+                                   max_iterations=FOLD_ITERATIONS, model_path=model_path)  # fmt: skip
+            folds.append(Fold(part, held_out_rms(log, config, fold, part, model_path), fold.rms_axis_deg))
             tick()
     except (FitError, LogError) as exc:
         return Candidate(keys, joint, tuple(fixed), tuple(fixed.values()), full, (), time.perf_counter() - start, str(exc))
@@ -219,10 +224,12 @@ def select(
     margin: float = MARGIN,
     joints: tuple[str, ...] | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    model_path=DEFAULT_MODEL,
 ) -> Selection:
     """Forward selection of plant keys by blocked cross-validation (module docstring).
 
-    ``progress(done, total, label)`` is called after every fit (total is an upper bound)."""
+    ``progress(done, total, label)`` is called after every fit (total is an upper bound); ``model_path``: the
+    MJCF model of the twin's runs."""
     start = time.perf_counter()
     extras = EXTRAS if extras is None else extras
     joints = JOINTS if joints is None else joints
@@ -245,7 +252,7 @@ def select(
             progress(done, total, label)
 
     order = {k: i for i, k in enumerate((*base, *extras))}
-    candidates = [evaluate(log, config, tuple(base), cuts, tick)]
+    candidates = [evaluate(log, config, tuple(base), cuts, tick, model_path=model_path)]
     if not candidates[0].scored:
         raise FitError(f"the base keys ({', '.join(base)}) could not be fitted: {candidates[0].failure}")
     current = 0
@@ -256,7 +263,7 @@ def select(
             total -= per_candidate
             continue
         label = f"base ({joint})"
-        candidates.append(evaluate(log, on_joint, tuple(base), cuts, tick, candidates[0].full))
+        candidates.append(evaluate(log, on_joint, tuple(base), cuts, tick, candidates[0].full, model_path))
         if candidates[-1].scored and candidates[-1].cv_rms_deg < (1 - margin) * candidates[current].cv_rms_deg:
             current = len(candidates) - 1
     config = dataclasses.replace(config, plant=dataclasses.replace(config.plant, joint=candidates[current].joint))
@@ -271,7 +278,7 @@ def select(
                 total -= per_candidate
                 continue
             label = "base + " + " + ".join(k for k in keys if k not in base) + ("" if config.plant.joint == "ball" else f" ({config.plant.joint})")
-            candidates.append(evaluate(log, config, keys, cuts, tick, candidates[current].full))
+            candidates.append(evaluate(log, config, keys, cuts, tick, candidates[current].full, model_path))
             trials.append(len(candidates) - 1)
         scored = [i for i in trials if candidates[i].scored and candidates[i].full is not None and candidates[i].full.names]
         if not scored:
