@@ -24,6 +24,7 @@ One job per module (the logs themselves are read by :mod:`hover_twin.logs`: a CS
   plant, the ``[plant]`` TOML;
 - :mod:`.record`: the ``[fit]`` table a prediction band draws from; :mod:`.design`: the experiment
   that would shrink the intervals most;
+- :mod:`.plant_fit`: what both fits' results answer (:class:`PlantFit`);
 - :mod:`.overlay`: the Rerun recording of measured and re-simulated angles;
   :mod:`.blas`: one BLAS thread while the fit's linear algebra runs.
 """
@@ -39,6 +40,7 @@ from .fitting import MIN_WINDOW_S, WINDOW_S, FitError, FitResult, fit, min_durat
 from ..logs import LOG_COLUMNS, FlightLog, LogError, read_log
 from .log import check_excitation, check_sampling
 from .closed_loop import CLUSTER_S, ClosedLoopFit, fit_closed_loop
+from .plant_fit import PlantFit
 from .parameters import DEFAULT_KEYS, FITTABLE, RIG_KEYS, ROLL_PITCH_KEYS, YAW_KEYS, FitKeyError, parse_keys
 from .identification import Identification, format_report, identification, plant_toml, relative_half_width, report_dict
 from .selection import Selection, select
@@ -63,6 +65,7 @@ __all__ = [
     "FitError",
     "FitKeyError",
     "FitResult",
+    "PlantFit",
     "FlightLog",
     "Identification",
     "LogError",
@@ -128,7 +131,7 @@ def identify_plant(
             :mod:`.closed_loop`); default: closed loop for a QUARC folder, open loop else.
         window_s: The open-loop fit's window length, s.
         fit_s: Fit only the log's first seconds (the rest is then held out for a comparison).
-        model_path: The MJCF the open-loop replay runs on.
+        model_path: The MJCF model of the twin (either method).
         progress: Called as ``progress(done, total, label)`` while ``keys="auto"`` searches.
         also: More logs of the same rig, fitted together with the first (closed loop).
         undetermined: ``"refuse"`` a key whose 95 % interval exceeds +/-100 % of its magnitude
@@ -159,7 +162,7 @@ def identify_plant(
         if method != "closed-loop" or others:
             raise FitKeyError("fit keys 'auto' selects keys by closed-loop prediction on one log: it needs the closed-loop method")
         check_log(log, config, RIG_KEYS, window_s, method)
-        sel = select(log, config, progress=progress)
+        sel = select(log, config, progress=progress, model_path=model_path)
         fit_ = sel.best.full
         return identification(log, config, fit_, tuple(sorted(fit_.parameterization.fixed)), sel)
     for each in (log, *others):
@@ -167,7 +170,7 @@ def identify_plant(
     dropped: tuple[str, ...] = ()
     while True:
         if method == "closed-loop":
-            result = fit_closed_loop(log, config, keys, also=others)
+            result = fit_closed_loop(log, config, keys, also=others, model_path=model_path)
         else:
             result = fit(log, config, keys, window_s=window_s, model_path=model_path)
         rel = relative_half_width(result)
