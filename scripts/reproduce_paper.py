@@ -32,7 +32,8 @@ sys.path.insert(0, str(ROOT))
 
 from hover_twin.files import save_figure, write_text  # noqa: E402
 from hover_twin.core.batch import run_batch  # noqa: E402
-from hover_twin.controllers.paper_gains import analyse, scale_sweep  # noqa: E402
+from hover_twin.controllers.paper_gains import analyse  # noqa: E402
+from hover_twin.sweep.scale import scale_sweep  # noqa: E402
 from hover_twin.metrics import compute  # noqa: E402
 from hover_twin.params import AXES, RunConfig, ScenarioParams  # noqa: E402
 from hover_twin.sweep import PAPER_ANGLES, PAPER_SCENARIOS, SweepRequest, SweepSettings, execute, plan  # noqa: E402

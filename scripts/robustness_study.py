@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hover_twin.files import save_figure, write_text  # noqa: E402
-from hover_twin.controllers.paper_gains import scale_sweep  # noqa: E402
+from hover_twin.sweep.scale import scale_sweep  # noqa: E402
 from hover_twin.controllers.lqr_params import LqrParams  # noqa: E402
 from hover_twin.params import ControllerParams, RunConfig  # noqa: E402
 from hover_twin.sweep import SweepRequest, SweepSettings, execute, plan  # noqa: E402

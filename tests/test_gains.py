@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from hover_twin import quat
 from hover_twin.config import build_config
-from hover_twin.controllers.paper_gains import analyse, delta_norm, format_analysis, format_scale_sweep, region_deg, scale_sweep, scaled
+from hover_twin.controllers.paper_gains import analyse, delta_norm, format_analysis, format_scale_sweep, region_deg
+from hover_twin.sweep.scale import scale_sweep, scaled
 from hover_twin.controllers.paper_params import input_gain_mismatch
 from hover_twin.params import RunConfig
 

@@ -38,11 +38,13 @@ DRIVERS = ("stepping", "sweep", "env", "cli", "recording", "realtime", "identify
 
 
 def test_the_core_imports_no_driver():
-    """The drivers sit on the core and beside each other: nothing in hover_twin/core (nor the plant
-    or the parameters) imports a driver, at module level or inside a function."""
-    below = [*sorted((PACKAGE / "core").glob("*.py")), PACKAGE / "plant.py", PACKAGE / "params.py", PACKAGE / "config.py"]
+    """The drivers sit on the core and beside each other: nothing in hover_twin/core or
+    hover_twin/controllers (nor the plant or the parameters) imports a driver, at module level or
+    inside a function (the B-scale sweep of check-gains is the sweep's, not the paper's module)."""
+    below = [*sorted((PACKAGE / "core").glob("*.py")), *sorted((PACKAGE / "controllers").glob("*.py")),
+             PACKAGE / "plant.py", PACKAGE / "params.py", PACKAGE / "config.py"]  # fmt: skip
     for path in below:
-        level = 2 if path.parent.name == "core" else 1
+        level = 2 if path.parent.name in ("core", "controllers") else 1
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == level and node.module:
                 assert node.module.split(".")[0] not in DRIVERS, f"{path.relative_to(ROOT)}:{node.lineno} imports {node.module}"
@@ -70,6 +72,7 @@ def test_the_paper_family_is_written_once():
     from hover_twin import params
     from hover_twin.cli import build_parser
     from hover_twin.controllers import paper_gains as gains
+    from hover_twin.sweep.scale import scale_sweep
     from hover_twin.sweep import SweepRequest, parse_angles
 
     for path in sorted(PACKAGE.rglob("*.py")):
@@ -77,7 +80,7 @@ def test_the_paper_family_is_written_once():
             assert "(5.0, 10.0, 15.0, 20.0, 25.0)" not in path.read_text(), path
     args = build_parser().parse_args(["sweep"])
     assert parse_angles(args.angles) == params.PAPER_ANGLES
-    for function in (gains.scale_sweep, SweepRequest):
+    for function in (scale_sweep, SweepRequest):
         defaults = inspect.signature(function).parameters
         assert defaults["angles"].default is params.PAPER_ANGLES and defaults["scenarios"].default is params.PAPER_SCENARIOS
     assert inspect.signature(gains.analyse).parameters["worst_initial_deg"].default == (max(params.PAPER_ANGLES),) * 3

@@ -20,7 +20,8 @@ def register(subparsers) -> None:
 
 
 def cmd_check_gains(args: argparse.Namespace) -> int:
-    from ..controllers.paper_gains import analyse, format_analysis, format_scale_sweep, scale_sweep
+    from ..controllers.paper_gains import analyse, format_analysis, format_scale_sweep
+    from ..sweep.scale import scale_sweep
 
     config, _ = load_config_and_doc(args)
     print(format_analysis(analyse(config)))
