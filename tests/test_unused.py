@@ -39,7 +39,6 @@ EXCEPTIONS: dict[str, str] = {
     # the public result types' own attributes (their classes are in hover_twin.__all__)
     "SimResult.rotor_angle_rad": "a column of the result, as its other columns",
     "SimResult.rotor_speed_rad_s": "a column of the result, as its other columns",
-    "PlantFit.interval": "a fit's 95 % intervals, the interface both fit results share",
     # called by a framework by name
     "HoverVectorEnv.close_extras": "Gymnasium's VectorEnv.close calls it",
     # in hover_twin/params.py, which the move of the parameter tables rewrites: for it to settle
